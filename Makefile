@@ -1,0 +1,25 @@
+# Quick start: `make demo` and `make test` on a fresh clone; both create .venv when it is missing.
+PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+SEED ?= 1
+
+.PHONY: demo test lint clean
+
+$(VENV)/.installed: pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	touch $@
+
+demo: $(VENV)/.installed
+	$(BIN)/python recipes/dqn.py task=CartPole-v1 seed=$(SEED) total_frames=200000
+
+test: $(VENV)/.installed
+	$(BIN)/python -m pytest -q
+
+lint: $(VENV)/.installed
+	$(BIN)/ruff check chapter_trl recipes tests benchmarks
+	$(BIN)/ruff format --check chapter_trl recipes tests benchmarks
+
+clean:
+	rm -rf $(VENV) runs outputs

@@ -1,0 +1,62 @@
+"""The agent interface the shared off-policy loop talks to."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.objectives import LossModule
+
+
+def make_adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with the fused kernel: measured ~20% more updates/s than the default on CPU."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+@dataclass
+class Agent:
+    """What an algorithm hands to the loop: a policy to act with, a greedy one to evaluate, and
+    ``update(batch)``. Everything algorithm-specific lives behind these names."""
+
+    policy: TensorDictModuleBase  # exploring policy, run by the collector
+    greedy: TensorDictModuleBase  # deterministic policy, run by the evaluator
+    loss: LossModule
+    optimizers: dict[str, torch.optim.Optimizer]
+    target_updater: object
+    max_grad_norm: float | None = None
+    exploration: TensorDictModuleBase | None = None  # has .step(frames) to anneal its noise
+    n_updates: int = field(default=0, init=False)
+
+    def update(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        """One gradient step on ``batch``; returns (loss, |TD error| per sample).
+
+        The loss module returns per-sample terms already multiplied by the PER importance weights
+        ``w_i = (N P(i))^-beta / max_j (N P(j))^-beta`` when the batch carries them. We take
+        ``mean(w_i * l_i)``, as Schaul et al. (2015) do. TorchRL's default reduction is
+        ``sum(w_i * l_i) / sum(w_i)``, which re-normalises the weights per batch and so cancels part
+        of the correction. Without PER, w_i = 1 and both reduce to the plain mean.
+        """
+        out = self.loss(batch)
+        loss = sum(v.mean() for k, v in out.items() if k.startswith("loss"))
+        for opt in self.optimizers.values():
+            opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.max_grad_norm:
+            torch.nn.utils.clip_grad_norm_(self.loss.parameters(), self.max_grad_norm)
+        for opt in self.optimizers.values():
+            opt.step()
+        self.target_updater.step()
+        self.n_updates += 1
+        # TorchRL's losses write the *squared* TD error; PER wants |delta|.
+        td_abs = batch.get(self.loss.tensor_keys.priority).detach().sqrt().reshape(-1)
+        return loss.detach(), td_abs
+
+    def explore_step(self, frames: int) -> None:
+        if self.exploration is not None:
+            self.exploration.step(frames)
+
+    def metrics(self) -> dict[str, float]:
+        eps = getattr(self.exploration, "eps", None)
+        return {} if eps is None else {"epsilon": float(eps)}

@@ -1,0 +1,97 @@
+"""Recipe configs: loading them outside hydra's CLI, and checking them before anything is built."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from chapter_trl.runlog import WANDB_MODES
+from chapter_trl.tasks import get_task
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
+
+
+class ConfigError(ValueError):
+    """A config value that cannot work; the message names the key, the value and what is allowed."""
+
+
+def load_config(name: str, overrides: list[str] = ()) -> DictConfig:
+    """Compose ``recipes/config/<name>.yaml`` with command-line style ``key=value`` overrides."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides))
+
+
+def _require(ok: bool, key: str, value, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key}={value!r} is not allowed; {key} must be {allowed}")
+
+
+def validate(cfg: DictConfig, action: str) -> None:
+    """Raise ConfigError for the first bad value; ``action`` is the algorithm's action kind."""
+    task = get_task(cfg.task)  # unknown task -> ValueError listing the known ones
+    _require(
+        task.action == action,
+        "task",
+        cfg.task,
+        f"a task with {action} actions for this recipe (it has {task.action} actions)",
+    )
+    _require(cfg.total_frames > 0, "total_frames", cfg.total_frames, "a positive integer")
+    _require(
+        cfg.collector.frames_per_batch > 0,
+        "collector.frames_per_batch",
+        cfg.collector.frames_per_batch,
+        "a positive integer",
+    )
+    _require(
+        cfg.collector.init_random_frames >= 0,
+        "collector.init_random_frames",
+        cfg.collector.init_random_frames,
+        ">= 0",
+    )
+    _require(cfg.optim.utd > 0, "optim.utd", cfg.optim.utd, "> 0 (updates per collected frame)")
+    _require(cfg.optim.lr > 0, "optim.lr", cfg.optim.lr, "> 0")
+    _require(0 < cfg.loss.gamma <= 1, "loss.gamma", cfg.loss.gamma, "in (0, 1]")
+    _require(cfg.replay.capacity > 0, "replay.capacity", cfg.replay.capacity, "a positive integer")
+    _require(
+        0 < cfg.replay.batch_size <= cfg.replay.capacity,
+        "replay.batch_size",
+        cfg.replay.batch_size,
+        f"in [1, replay.capacity={cfg.replay.capacity}]",
+    )
+    _require(
+        cfg.target.type in ("hard", "soft"), "target.type", cfg.target.type, "'hard' or 'soft'"
+    )
+    if cfg.target.type == "soft":
+        _require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
+    else:
+        _require(cfg.target.hard_every >= 1, "target.hard_every", cfg.target.hard_every, ">= 1")
+    if "eps_init" in cfg.get("exploration", {}):
+        for key in ("eps_init", "eps_end"):
+            value = cfg.exploration[key]
+            _require(0 <= value <= 1, f"exploration.{key}", value, "in [0, 1]")
+        _require(
+            cfg.exploration.eps_end <= cfg.exploration.eps_init,
+            "exploration.eps_end",
+            cfg.exploration.eps_end,
+            f"<= exploration.eps_init={cfg.exploration.eps_init}",
+        )
+    _require(cfg.eval.episodes > 0, "eval.episodes", cfg.eval.episodes, "a positive integer")
+    _require(
+        cfg.eval.every_episodes > 0,
+        "eval.every_episodes",
+        cfg.eval.every_episodes,
+        "a positive integer",
+    )
+    _require(
+        cfg.logger.wandb.mode in WANDB_MODES,
+        "logger.wandb.mode",
+        cfg.logger.wandb.mode,
+        f"one of {', '.join(WANDB_MODES)}",
+    )
+
+
+def to_yaml(cfg: DictConfig) -> str:
+    return OmegaConf.to_yaml(cfg, resolve=True)

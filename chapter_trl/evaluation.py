@@ -1,0 +1,88 @@
+"""Greedy evaluation and the seed paper's metric, episodes to convergence."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from chapter_trl.envs import make_gym_env
+from chapter_trl.tasks import Task
+
+
+class Evaluator:
+    """Runs the greedy policy for whole episodes on its own envs, in lock-step.
+
+    Plain gymnasium envs, stepped together so the policy runs once per step for all of them: a
+    100-episode confirmation costs about as many forward passes as one episode. The loop calls it
+    between updates, so the weights it sees are frozen for the whole evaluation.
+    """
+
+    def __init__(self, task: Task, policy: TensorDictModuleBase, seed: int, n_envs: int = 20):
+        self.task = task
+        self.policy = policy
+        self.envs = [make_gym_env(task) for _ in range(n_envs)]
+        self.rng = np.random.default_rng(seed)
+
+    @torch.no_grad()
+    def run(self, episodes: int) -> np.ndarray:
+        """Undiscounted returns of ``episodes`` greedy episodes."""
+        returns: list[float] = []
+        while len(returns) < episodes:
+            envs = self.envs[: episodes - len(returns)]
+            obs = [env.reset(seed=int(self.rng.integers(2**31)))[0] for env in envs]
+            total = np.zeros(len(envs))
+            alive = np.ones(len(envs), dtype=bool)
+            while alive.any():
+                idx = np.flatnonzero(alive)
+                actions = self._act(np.stack([obs[i] for i in idx]))
+                for i, a in zip(idx, actions):
+                    obs[i], r, term, trunc, _ = envs[i].step(a)
+                    total[i] += r
+                    alive[i] = not (term or trunc)
+            returns.extend(total.tolist())
+        return np.asarray(returns)
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        td = TensorDict({"observation": torch.as_tensor(obs, dtype=torch.float32)}, [len(obs)])
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = self.policy(td)["action"]
+        action = action.numpy()
+        return action if self.task.action == "continuous" else action.astype(np.int64)
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+@dataclass
+class Convergence:
+    """Episodes to convergence: the first eval whose mean reaches the threshold and whose
+    confirmation over ``confirm_episodes`` fresh episodes does too."""
+
+    threshold: float
+    converged: bool = False
+    episode: int | None = None  # training episodes finished when it converged
+    step: int | None = None  # env frames collected when it converged
+    confirm_mean: float | None = None
+    best_eval_mean: float = float("-inf")
+
+    def observe(self, mean: float, episode: int, step: int, confirm) -> bool:
+        """Record one eval; ``confirm()`` runs the confirmation episodes only when needed."""
+        self.best_eval_mean = max(self.best_eval_mean, mean)
+        if self.converged or mean < self.threshold:
+            return False
+        confirm_mean = float(np.mean(confirm()))
+        if confirm_mean < self.threshold:
+            return False
+        self.converged, self.episode, self.step, self.confirm_mean = (
+            True,
+            episode,
+            step,
+            confirm_mean,
+        )
+        return True

@@ -1,0 +1,119 @@
+"""Replay strategies as TorchRL parts, and the factory that turns a strategy word into a buffer.
+
+A strategy is a set of letters: C (combined experience replay, a sampler wrapper), P (prioritized
+replay, the base sampler), H (hindsight relabelling, the buffer's sample-time relabelling).
+"""
+
+from __future__ import annotations
+
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+
+from chapter_trl.replay.samplers import AnnealedPrioritizedSampler, CombinedSampler, UniformSampler
+
+STRATEGIES = ("baseline", "c", "p", "h", "cp", "ch", "ph", "chp")
+# The seed paper's names for the same combinations.
+SEED_NAMES = {
+    "cer": "c",
+    "per": "p",
+    "her": "h",
+    "cper": "cp",
+    "cher": "ch",
+    "hper": "ph",
+    "chper": "chp",
+    "uniform": "baseline",
+}
+HER_STRATEGIES = ("future", "final", "episode", "random")
+HER_MODES = ("sample", "store")
+STORAGES = ("tensor", "memmap")
+
+
+def parse_strategy(strategy: str) -> frozenset[str]:
+    """The letters of a strategy word ('chp', 'CPER', 'baseline', 'pc' ...), checked."""
+    word = str(strategy).strip().lower()
+    word = SEED_NAMES.get(word, word)
+    letters = frozenset() if word == "baseline" else frozenset(word)
+    if word != "baseline" and (not letters <= set("chp") or len(letters) != len(word)):
+        allowed = ", ".join(STRATEGIES) + " (or " + ", ".join(n.upper() for n in SEED_NAMES) + ")"
+        raise ValueError(f"replay.strategy={strategy!r} is not a strategy; allowed: {allowed}")
+    return letters
+
+
+def make_replay_buffer(
+    strategy: str,
+    capacity: int,
+    batch_size: int,
+    *,
+    alpha: float = 0.6,
+    beta: float = 0.4,
+    beta_final: float = 1.0,
+    beta_steps: int | None = None,
+    eps: float = 1e-6,
+    n_latest: int = 1,
+    her_strategy: str = "future",
+    her_k: float = 4,
+    her_mode: str = "sample",
+    goal_task=None,
+    storage: str = "tensor",
+    device: str = "cpu",
+) -> TensorDictReplayBuffer:
+    """A TorchRL ``TensorDictReplayBuffer`` for ``strategy``.
+
+    ``rb.extend(td)`` writes; ``rb.sample()`` returns a batch with ``"index"`` (and
+    ``"priority_weight"`` under PER); ``rb.update_priority(index, |td_error|)`` sets priorities for
+    every strategy with a P (a no-op otherwise). Every bad value raises ValueError naming it.
+    """
+    letters = parse_strategy(strategy)
+    _check(capacity > 0, "replay.capacity", capacity, "a positive integer")
+    _check(0 < batch_size <= capacity, "replay.batch_size", batch_size, f"in [1, {capacity}]")
+    _check(storage in STORAGES, "replay.storage", storage, f"one of {', '.join(STORAGES)}")
+    if "p" in letters:
+        _check(alpha >= 0, "replay.alpha", alpha, ">= 0")
+        for key, value in (("replay.beta", beta), ("replay.beta_final", beta_final)):
+            _check(0 <= value <= 1, key, value, "in [0, 1]")
+        _check(eps > 0, "replay.eps", eps, "> 0")
+        _check(beta_steps is None or beta_steps > 0, "replay.beta_steps", beta_steps, "None or > 0")
+        sampler = AnnealedPrioritizedSampler(
+            capacity, alpha, beta, beta_final=beta_final, beta_steps=beta_steps, eps=eps
+        )
+    else:
+        sampler = UniformSampler()
+    if "c" in letters:
+        _check(
+            1 <= n_latest < batch_size,
+            "replay.n_latest",
+            n_latest,
+            f"in [1, batch_size={batch_size})",
+        )
+        sampler = CombinedSampler(sampler, n_latest)
+    storage_cls = LazyTensorStorage if storage == "tensor" else LazyMemmapStorage
+    kwargs = {
+        "storage": storage_cls(capacity, device=device),
+        "sampler": sampler,
+        "batch_size": batch_size,
+        "priority_key": "td_error",
+    }
+    if "h" not in letters:
+        return TensorDictReplayBuffer(**kwargs)
+    from chapter_trl.replay.her import HindsightReplayBuffer
+
+    _check(
+        her_strategy in HER_STRATEGIES,
+        "replay.her_strategy",
+        her_strategy,
+        f"one of {', '.join(HER_STRATEGIES)}",
+    )
+    _check(her_k >= 0, "replay.her_k", her_k, ">= 0")
+    _check(her_mode in HER_MODES, "replay.her_mode", her_mode, f"one of {', '.join(HER_MODES)}")
+    if goal_task is None or not hasattr(goal_task, "compute_reward"):
+        raise ValueError(
+            f"replay.strategy={strategy!r} uses HER, which needs a goal task "
+            f"(goal_task with compute_reward/compute_terminated); got goal_task={goal_task!r}"
+        )
+    return HindsightReplayBuffer(
+        goal_task=goal_task, strategy=her_strategy, k=her_k, mode=her_mode, **kwargs
+    )
+
+
+def _check(ok: bool, key: str, value, allowed: str) -> None:
+    if not ok:
+        raise ValueError(f"{key}={value!r} is not allowed; it must be {allowed}")

@@ -1,0 +1,93 @@
+"""A run's folder: TorchRL loggers (CSV always, W&B optional), the learning curve, summary.json."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import defaultdict
+from pathlib import Path
+
+from omegaconf import OmegaConf
+from torchrl.record.loggers import CSVLogger
+
+WANDB_MODES = ("offline", "online", "disabled")
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write to a temporary name, fsync, rename: a reader sees the old file or the new, never half."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class RunLogger:
+    """Fans scalars out to TorchRL's CSVLogger and WandbLogger and keeps the curves for the plot."""
+
+    def __init__(
+        self, run_dir: Path, cfg, wandb_mode: str = "offline", project: str = "chapter_trl"
+    ):
+        self.run_dir = run_dir
+        self.loggers = [CSVLogger(exp_name="logs", log_dir=str(run_dir))]
+        if wandb_mode != "disabled":
+            from torchrl.record.loggers.wandb import WandbLogger
+
+            self.loggers.append(
+                WandbLogger(
+                    exp_name=run_dir.name,
+                    offline=wandb_mode == "offline",
+                    save_dir=str(run_dir),
+                    project=project,
+                    config=OmegaConf.to_container(cfg, resolve=True),
+                )
+            )
+        self.history: dict[str, list[tuple[int, float]]] = defaultdict(list)
+
+    def log(self, metrics: dict[str, float], step: int) -> None:
+        for name, value in metrics.items():
+            value = float(value)
+            self.history[name].append((step, value))
+            for logger in self.loggers:
+                logger.log_scalar(name, value, step=step)
+
+    def write_summary(self, summary: dict) -> None:
+        atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
+
+    def plot(self, title: str, threshold: float | None = None) -> Path:
+        """learning_curve.png: train return per episode, eval mean with a std band."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(7, 4))
+        if train := self.history.get("train/episode_return"):
+            x, y = zip(*train)
+            ax.plot(x, y, lw=0.8, alpha=0.5, label="train episode return")
+        if ev := self.history.get("eval/mean_return"):
+            x, mean = zip(*ev)
+            std = [s for _, s in self.history["eval/std_return"]]
+            ax.plot(x, mean, marker="o", ms=3, label="eval mean (greedy)")
+            ax.fill_between(
+                x, [m - s for m, s in zip(mean, std)], [m + s for m, s in zip(mean, std)], alpha=0.2
+            )
+        if threshold is not None:
+            ax.axhline(threshold, color="k", ls="--", lw=0.8, label=f"threshold {threshold:g}")
+        ax.set_xlabel("training episode")
+        ax.set_ylabel("return")
+        ax.set_title(title)
+        ax.legend(loc="best", fontsize=8)
+        fig.tight_layout()
+        path = self.run_dir / "learning_curve.png"
+        tmp = path.with_name("learning_curve.tmp.png")
+        fig.savefig(tmp, dpi=100)
+        plt.close(fig)
+        os.replace(tmp, path)
+        return path
+
+    def close(self) -> None:
+        for logger in self.loggers:
+            if hasattr(logger, "experiment") and hasattr(logger.experiment, "finish"):
+                logger.experiment.finish()

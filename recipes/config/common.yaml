@@ -1,0 +1,49 @@
+# Keys shared by every recipe. A recipe's own yaml lists this first in its defaults.
+task: CartPole-v1
+total_frames: 100_000
+seed: 0
+device: cpu
+num_threads: 1          # measured: 2 threads gain 10% alone and run 3x slower beside another job
+run_dir: null           # null: a new timestamped folder under runs/
+stop_on_convergence: true
+
+collector:
+  frames_per_batch: 16
+  init_random_frames: 1000
+
+replay:
+  strategy: baseline    # baseline, c, p, h, cp, ch, ph, chp (or CER, PER, HER, CPER, CHER, HPER, CHPER)
+  capacity: 100_000
+  batch_size: 64
+  storage: tensor       # tensor or memmap
+  alpha: 0.6            # PER
+  beta: 0.4
+  beta_final: 1.0
+  beta_steps: null      # null: anneal over all updates of the run
+  eps: 1.0e-6
+  n_latest: 1           # CER
+  her_strategy: future  # HER: future, final, episode, random
+  her_k: 4              # relabel fraction k/(k+1)
+  her_mode: sample      # sample (relabel when sampled) or store (seed paper: write relabelled copies)
+
+eval:
+  every_episodes: 10
+  episodes: 20
+  confirm_episodes: 100
+
+logger:
+  every_updates: 100
+  progress: true
+  wandb:
+    mode: offline       # offline, online or disabled
+    project: chapter_trl
+
+checkpoint:
+  every_frames: 0       # 0: only at the end
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,82 @@
+"""What a run leaves in its folder, and a run that never converges."""
+
+import json
+
+import numpy as np
+import torch
+
+from chapter_trl.algos.dqn import make_agent
+from chapter_trl.evaluation import Convergence
+from chapter_trl.loop import train
+
+
+def _rows(path):
+    return [line.split(",") for line in path.read_text().splitlines()]
+
+
+def test_short_run_writes_everything_and_records_no_convergence(dqn_cfg, tmp_path):
+    cfg = dqn_cfg(
+        "total_frames=1600",
+        "collector.init_random_frames=400",
+        "eval.every_episodes=5",
+        "eval.episodes=3",
+        "task=MountainCar-v0",  # random play never reaches -110 in 1600 frames
+    )
+    summary = train(cfg, make_agent, action="discrete")
+    run = tmp_path / "run"
+    assert not summary["converged"] and summary["episodes_to_convergence"] is None
+    assert summary["frames"] == 1600 and summary["episodes"] == 8  # 200-step episodes
+    assert summary["updates"] == (1600 - 400) // 2
+    assert json.loads((run / "summary.json").read_text()) == summary
+    assert "task: MountainCar-v0" in (run / "config.yaml").read_text()
+    assert (run / "learning_curve.png").stat().st_size > 0
+    scalars = run / "logs" / "scalars"
+    returns = _rows(scalars / "train" / "episode_return.csv")
+    assert [int(r[0]) for r in returns] == list(range(1, 9))
+    assert all(float(r[1]) == -200.0 for r in returns)
+    assert len(_rows(scalars / "eval" / "mean_return.csv")) == 1  # after episode 5
+    for name in ("loss", "epsilon", "buffer_size", "fps"):
+        assert (scalars / "train" / f"{name}.csv").exists(), name
+
+
+def test_wandb_offline_run_lands_in_run_folder(dqn_cfg, tmp_path):
+    cfg = dqn_cfg(
+        "total_frames=300", "collector.init_random_frames=200", "logger.wandb.mode=offline"
+    )
+    train(cfg, make_agent, action="discrete")
+    assert list((tmp_path / "run" / "wandb").glob("offline-run-*"))
+
+
+def test_convergence_needs_the_confirmation():
+    calls = []
+
+    def confirm(mean):
+        def run():
+            calls.append(mean)
+            return np.full(100, mean)
+
+        return run
+
+    c = Convergence(threshold=100.0)
+    assert not c.observe(90.0, episode=10, step=500, confirm=confirm(200.0))
+    assert calls == []  # below threshold: no confirmation episodes spent
+    assert not c.observe(120.0, episode=20, step=900, confirm=confirm(99.0))
+    assert not c.converged
+    assert c.observe(130.0, episode=30, step=1500, confirm=confirm(101.0))
+    assert (c.episode, c.step, c.confirm_mean, c.best_eval_mean) == (30, 1500, 101.0, 130.0)
+    assert not c.observe(140.0, episode=40, step=2000, confirm=confirm(150.0))
+    assert c.episode == 30
+
+
+def test_evaluator_runs_whole_greedy_episodes(dqn_cfg):
+    from chapter_trl.envs import make_env
+    from chapter_trl.evaluation import Evaluator
+    from chapter_trl.tasks import get_task
+
+    task = get_task("MountainCar-v0")
+    agent = make_agent(dqn_cfg(), make_env(task, 0))
+    returns = Evaluator(task, agent.greedy, seed=0, n_envs=4).run(10)
+    assert returns.shape == (10,)
+    # an untrained greedy policy never reaches the flag: every episode is cut at 200 steps
+    assert np.all(returns == -200.0)
+    assert torch.get_num_threads() == 1
