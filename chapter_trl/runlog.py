@@ -14,7 +14,7 @@ WANDB_MODES = ("offline", "online", "disabled")
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write to a temporary name, fsync, rename: a reader sees the old file or the new, never half."""
+    """Write to a temporary name, fsync, rename: readers see the old file or the new one."""
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w") as f:
         f.write(text)

@@ -1,4 +1,4 @@
-"""Bad config fails before training, with a message naming the key, the value and what is allowed."""
+"""Bad config fails before training; the message names the key, the value and what is allowed."""
 
 import pytest
 

@@ -53,6 +53,7 @@ def make_replay_buffer(
     her_k: float = 4,
     her_mode: str = "sample",
     goal_task=None,
+    n_envs: int = 1,
     storage: str = "tensor",
     device: str = "cpu",
 ) -> TensorDictReplayBuffer:
@@ -61,6 +62,8 @@ def make_replay_buffer(
     ``rb.extend(td)`` writes; ``rb.sample()`` returns a batch with ``"index"`` (and
     ``"priority_weight"`` under PER); ``rb.update_priority(index, |td_error|)`` sets priorities for
     every strategy with a P (a no-op otherwise). Every bad value raises ValueError naming it.
+    With ``n_envs`` > 1, extend with time-major data ([T, n_envs] flattened); HER needs it to
+    find episodes, and CER with ``n_latest=n_envs`` then forces the newest step of each env.
     """
     letters = parse_strategy(strategy)
     _check(capacity > 0, "replay.capacity", capacity, "a positive integer")
@@ -94,7 +97,7 @@ def make_replay_buffer(
     }
     if "h" not in letters:
         return TensorDictReplayBuffer(**kwargs)
-    from chapter_trl.replay.her import HindsightReplayBuffer
+    from chapter_trl.replay.her import HindsightReplayBuffer, HindsightStoreReplayBuffer
 
     _check(
         her_strategy in HER_STRATEGIES,
@@ -109,9 +112,8 @@ def make_replay_buffer(
             f"replay.strategy={strategy!r} uses HER, which needs a goal task "
             f"(goal_task with compute_reward/compute_terminated); got goal_task={goal_task!r}"
         )
-    return HindsightReplayBuffer(
-        goal_task=goal_task, strategy=her_strategy, k=her_k, mode=her_mode, **kwargs
-    )
+    buffer_cls = HindsightReplayBuffer if her_mode == "sample" else HindsightStoreReplayBuffer
+    return buffer_cls(goal_task=goal_task, strategy=her_strategy, k=her_k, n_envs=n_envs, **kwargs)
 
 
 def _check(ok: bool, key: str, value, allowed: str) -> None:

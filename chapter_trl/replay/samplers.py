@@ -26,7 +26,7 @@ class AnnealedPrioritizedSampler(PrioritizedSampler):
     over ``beta_steps`` calls to ``sample`` (one per update), as in Schaul et al. (2015).
 
     Priorities are stored as (p + eps)^alpha; pass p = |TD error| to ``update_priority``.
-    The importance weights are TorchRL's, (N P(i))^-beta / max_j (N P(j))^-beta, max over the buffer.
+    Importance weights are TorchRL's: (N P(i))^-beta / max_j (N P(j))^-beta, j over the buffer.
     """
 
     def __init__(

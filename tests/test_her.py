@@ -1,0 +1,194 @@
+"""HER relabelling checked against the episodes the transitions came from.
+
+Synthetic episodes make every check exact: the achieved goal after step t of episode e is (e, t+1),
+so a relabelled goal names the episode and the step it was taken from.
+"""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from chapter_trl.replay import make_replay_buffer
+
+
+class ReachGoal:
+    """reward 0 and termination when the achieved goal equals the goal, else reward -1."""
+
+    def compute_reward(self, achieved_goal, desired_goal, td):
+        return (achieved_goal == desired_goal).all(-1, keepdim=True).float() - 1.0
+
+    def compute_terminated(self, achieved_goal, desired_goal, td):
+        return (achieved_goal == desired_goal).all(-1, keepdim=True)
+
+
+def episode_stream(n_envs, lengths, seed=0):
+    """Time-major transitions of ``n_envs`` envs, each running episodes of the given lengths."""
+    g = torch.Generator().manual_seed(seed)
+    per_env = []
+    next_id = [0]
+    for e in range(n_envs):
+        rows = []
+        for length in lengths[e]:
+            ep = next_id[0]
+            next_id[0] += 1
+            for t in range(length):
+                rows.append((ep, t, length))
+        per_env.append(rows)
+    T = min(len(r) for r in per_env)
+    out = []
+    for t in range(T):
+        for e in range(n_envs):
+            ep, step, length = per_env[e][t]
+            out.append((ep, step, length, e))
+    ep, step, length, env = (torch.tensor(c) for c in zip(*out))
+    n = len(out)
+    goal = torch.randint(1000, 2000, (n, 2), generator=g).float()  # never reached
+    last = step == length - 1
+    return TensorDict(
+        {
+            "observation": torch.stack([ep, step], -1).float(),
+            "desired_goal": goal,
+            "achieved_goal": torch.stack([ep, step], -1).float(),
+            "action": torch.zeros(n, dtype=torch.long),
+            "length": length,
+            "env": env,
+            "next": {
+                "observation": torch.stack([ep, step + 1], -1).float(),
+                "desired_goal": goal,
+                "achieved_goal": torch.stack([ep, step + 1], -1).float(),
+                "reward": -torch.ones(n, 1),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                "truncated": last[:, None],
+                "done": last[:, None],
+            },
+        },
+        [n],
+    )
+
+
+def write(rb, stream, chunk):
+    for i in range(0, stream.numel(), chunk):
+        rb.extend(stream[i : i + chunk])
+
+
+def relabelled_samples(rb, n_batches=200):
+    batches = [rb.sample() for _ in range(n_batches)]
+    return torch.cat(batches)
+
+
+def check_relabelled(batch, strategy):
+    m = batch["her_relabelled"]
+    assert m.any()
+    b = batch[m]
+    ep, t = b["observation"][:, 0], b["observation"][:, 1]
+    goal_ep, goal_after = b["desired_goal"][:, 0], b["desired_goal"][:, 1]
+    length = b["length"].float()
+    assert torch.equal(goal_ep, ep), "a goal came from another episode"
+    assert torch.equal(b["next", "desired_goal"], b["desired_goal"])
+    if strategy == "future":
+        assert (goal_after >= t + 1).all() and (goal_after <= length).all()
+    elif strategy == "final":
+        assert torch.equal(goal_after, length)
+    elif strategy == "episode":
+        assert (goal_after >= 1).all() and (goal_after <= length).all()
+    # reward and termination come from the goal functions
+    reached = (b["next", "achieved_goal"] == b["desired_goal"]).all(-1, keepdim=True)
+    assert torch.equal(b["next", "terminated"], reached)
+    assert torch.equal(b["next", "reward"], reached.float() - 1)
+    assert torch.equal(b["next", "done"], reached | b["next", "truncated"])
+    # not-relabelled samples keep what was stored
+    keep = batch[~m]
+    assert (keep["desired_goal"] >= 1000).all() and (keep["next", "reward"] == -1).all()
+
+
+@pytest.mark.parametrize("strategy", ["future", "final", "episode"])
+@pytest.mark.parametrize("n_envs", [1, 4])
+def test_goals_come_from_the_same_episode_after_wraparound(strategy, n_envs):
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(n_envs)
+    lengths = [torch.randint(1, 30, (40,), generator=g).tolist() for _ in range(n_envs)]
+    stream = episode_stream(n_envs, lengths)
+    # capacity far below the stream: the buffer wraps several times, cutting episodes
+    rb = make_replay_buffer(
+        "h",
+        97 * n_envs - n_envs * 0,
+        64,
+        her_strategy=strategy,
+        goal_task=ReachGoal(),
+        n_envs=n_envs,
+    )
+    write(rb, stream, chunk=4 * n_envs)
+    check_relabelled(relabelled_samples(rb), strategy)
+
+
+def test_relabelled_fraction_matches_k():
+    torch.manual_seed(0)
+    stream = episode_stream(1, [[10] * 100])  # every episode finished
+    for k, frac in [(4, 0.8), (1, 0.5), (0, 0.0)]:
+        rb = make_replay_buffer("h", 2000, 256, her_k=k, goal_task=ReachGoal())
+        write(rb, stream, chunk=50)
+        got = relabelled_samples(rb, 100)["her_relabelled"].float().mean().item()
+        assert got == pytest.approx(frac, abs=0.01)
+
+
+def test_running_episodes_are_not_relabelled():
+    stream = episode_stream(1, [[50]])
+    rb = make_replay_buffer("h", 100, 32, goal_task=ReachGoal())
+    write(rb, stream[:49], chunk=7)  # the episode has not ended yet
+    assert not relabelled_samples(rb, 20)["her_relabelled"].any()
+    write(rb, stream[49:], chunk=1)
+    check_relabelled(relabelled_samples(rb, 20), "future")
+
+
+def test_goal_never_crosses_the_write_position():
+    # one env, one long episode longer than the buffer: the oldest stored steps are overwritten
+    stream = episode_stream(1, [[300]])
+    rb = make_replay_buffer("h", 64, 64, her_strategy="episode", goal_task=ReachGoal())
+    write(rb, stream, chunk=5)
+    b = relabelled_samples(rb)
+    b = b[b["her_relabelled"]]
+    assert (b["desired_goal"][:, 1] >= 300 - 64 + 1).all()  # only steps still stored
+
+
+@pytest.mark.parametrize("strategy", ["chp", "ph", "ch"])
+def test_her_composes_with_cer_and_per(strategy):
+    torch.manual_seed(0)
+    stream = episode_stream(1, [[20] * 30])
+    rb = make_replay_buffer(strategy, 400, 64, goal_task=ReachGoal())
+    write(rb, stream, chunk=10)
+    batch = relabelled_samples(rb, 50)
+    check_relabelled(batch, "future")
+    if "p" in strategy:
+        rb.update_priority(batch["index"][:64], torch.rand(64))
+        assert "priority_weight" in rb.sample().keys()
+
+
+def test_store_mode_writes_k_relabelled_copies_per_transition():
+    torch.manual_seed(0)
+    stream = episode_stream(1, [[10] * 5])
+    rb = make_replay_buffer("h", 1000, 32, her_mode="store", her_k=2, goal_task=ReachGoal())
+    write(rb, stream, chunk=3)
+    assert len(rb) == 50 * 3  # originals + 2 copies each
+    stored = rb[:]
+    copies = stored[stored["desired_goal"][:, 0] < 1000]
+    assert copies.numel() == 100
+    ep, t = copies["observation"][:, 0], copies["observation"][:, 1]
+    assert torch.equal(copies["desired_goal"][:, 0], ep)
+    assert (copies["desired_goal"][:, 1] >= t + 1).all()
+    reached = (copies["next", "achieved_goal"] == copies["desired_goal"]).all(-1, keepdim=True)
+    assert torch.equal(copies["next", "terminated"], reached)
+
+
+@pytest.mark.parametrize(
+    "kw,named",
+    [
+        ({"her_k": -1}, "replay.her_k=-1"),
+        ({"her_strategy": "past"}, "replay.her_strategy='past'"),
+        ({"her_mode": "both"}, "replay.her_mode='both'"),
+        ({"goal_task": None}, "needs a goal task"),
+    ],
+)
+def test_bad_her_values_are_named(kw, named):
+    kw = {"goal_task": ReachGoal(), **kw}
+    with pytest.raises(ValueError, match=named):
+        make_replay_buffer("h", 100, 10, **kw)
