@@ -14,6 +14,7 @@ sampling is O(batch) whatever the capacity.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Protocol
 
 import torch
@@ -193,23 +194,36 @@ class HindsightReplayBuffer(TensorDictReplayBuffer):
 
     # --- checkpointing -------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        sd = super().state_dict()
-        sd["_her"] = {
-            "n_written": self._n_written,
-            "ep_first": self._ep_first.clone(),
-            "ep_last": self._ep_last.clone(),
-            "running_first": self._running_first.clone(),
-        }
-        return sd
+        her = {k: _copy(v) for k, v in self.state_dict_her().items()}
+        return {**super().state_dict(), "_her": her}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         state_dict = dict(state_dict)
         her = state_dict.pop("_her")
         super().load_state_dict(state_dict)
+        self._load_her(her)
+
+    def _load_her(self, her: dict[str, Any]) -> None:
         self._n_written = her["n_written"]
         self._ep_first = her["ep_first"].clone()
         self._ep_last = her["ep_last"].clone()
         self._running_first = her["running_first"].clone()
+
+    def dumps(self, path) -> None:
+        super().dumps(path)
+        torch.save(self.state_dict_her(), Path(path) / "her.pt")
+
+    def loads(self, path) -> None:
+        super().loads(path)
+        self._load_her(torch.load(Path(path) / "her.pt"))
+
+    def state_dict_her(self) -> dict[str, Any]:
+        return {
+            "n_written": self._n_written,
+            "ep_first": self._ep_first,
+            "ep_last": self._ep_last,
+            "running_first": self._running_first,
+        }
 
 
 class HindsightStoreReplayBuffer(TensorDictReplayBuffer):
@@ -283,3 +297,15 @@ class HindsightStoreReplayBuffer(TensorDictReplayBuffer):
         state_dict = dict(state_dict)
         self._running = [list(r) for r in state_dict.pop("_her_running")]
         super().load_state_dict(state_dict)
+
+    def dumps(self, path) -> None:
+        super().dumps(path)
+        torch.save(self._running, Path(path) / "her_running.pt")
+
+    def loads(self, path) -> None:
+        super().loads(path)
+        self._running = torch.load(Path(path) / "her_running.pt", weights_only=False)
+
+
+def _copy(value):
+    return value.clone() if isinstance(value, torch.Tensor) else value

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -59,6 +61,14 @@ class AnnealedPrioritizedSampler(PrioritizedSampler):
         state_dict = dict(state_dict)
         self._n_samples = state_dict.pop("_n_samples", 0)
         super().load_state_dict(state_dict)
+
+    def dumps(self, path) -> None:
+        super().dumps(path)
+        (Path(path) / "annealing.json").write_text(json.dumps({"n_samples": self._n_samples}))
+
+    def loads(self, path) -> None:
+        super().loads(path)
+        self._n_samples = json.loads((Path(path) / "annealing.json").read_text())["n_samples"]
 
 
 class CombinedSampler(Sampler):
@@ -140,16 +150,12 @@ class CombinedSampler(Sampler):
         self._latest = torch.zeros(0, dtype=torch.long)
 
     def dumps(self, path) -> None:
-        from pathlib import Path
-
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         self.base.dumps(path / "base")
         torch.save(self._latest, path / "latest.pt")
 
     def loads(self, path) -> None:
-        from pathlib import Path
-
         path = Path(path)
         self.base.loads(path / "base")
         self._latest = torch.load(path / "latest.pt")
