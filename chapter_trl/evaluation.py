@@ -14,6 +14,26 @@ from chapter_trl.envs import make_gym_env
 from chapter_trl.tasks import Task
 
 
+@dataclass
+class EvalResult:
+    returns: np.ndarray
+    successes: np.ndarray
+    has_goals: bool
+
+    def metrics(self, prefix: str = "eval/") -> dict[str, float]:
+        out = {
+            f"{prefix}mean_return": self.returns.mean(),
+            f"{prefix}std_return": self.returns.std(),
+        }
+        if self.has_goals:
+            out[f"{prefix}success_rate"] = self.successes.mean()
+        return out
+
+    def score(self, metric: str) -> float:
+        """The figure convergence is judged on: mean return, or success rate."""
+        return float(self.successes.mean() if metric == "success" else self.returns.mean())
+
+
 class Evaluator:
     """Runs the greedy policy for whole episodes on its own envs, in lock-step.
 
@@ -29,26 +49,36 @@ class Evaluator:
         self.rng = np.random.default_rng(seed)
 
     @torch.no_grad()
-    def run(self, episodes: int) -> np.ndarray:
-        """Undiscounted returns of ``episodes`` greedy episodes."""
+    def run(self, episodes: int) -> EvalResult:
+        """Undiscounted returns (and success flags, on goal tasks) of ``episodes`` episodes."""
         returns: list[float] = []
+        successes: list[bool] = []
         while len(returns) < episodes:
             envs = self.envs[: episodes - len(returns)]
             obs = [env.reset(seed=int(self.rng.integers(2**31)))[0] for env in envs]
             total = np.zeros(len(envs))
+            success = np.zeros(len(envs), dtype=bool)
             alive = np.ones(len(envs), dtype=bool)
             while alive.any():
                 idx = np.flatnonzero(alive)
-                actions = self._act(np.stack([obs[i] for i in idx]))
+                actions = self._act([obs[i] for i in idx])
                 for i, a in zip(idx, actions):
-                    obs[i], r, term, trunc, _ = envs[i].step(a)
+                    obs[i], r, term, trunc, info = envs[i].step(a)
                     total[i] += r
+                    success[i] = bool(info.get("is_success", False))
                     alive[i] = not (term or trunc)
             returns.extend(total.tolist())
-        return np.asarray(returns)
+            successes.extend(success.tolist())
+        return EvalResult(np.asarray(returns), np.asarray(successes), self.task.goal)
 
-    def _act(self, obs: np.ndarray) -> np.ndarray:
-        td = TensorDict({"observation": torch.as_tensor(obs, dtype=torch.float32)}, [len(obs)])
+    def _act(self, obs: list) -> np.ndarray:
+        if isinstance(obs[0], dict):  # goal task: observation, achieved_goal, desired_goal
+            fields = {k: np.stack([o[k] for o in obs]) for k in obs[0]}
+        else:
+            fields = {"observation": np.stack(obs)}
+        td = TensorDict(
+            {k: torch.as_tensor(v, dtype=torch.float32) for k, v in fields.items()}, [len(obs)]
+        )
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             action = self.policy(td)["action"]
         action = action.numpy()
@@ -72,11 +102,11 @@ class Convergence:
     best_eval_mean: float = float("-inf")
 
     def observe(self, mean: float, episode: int, step: int, confirm) -> bool:
-        """Record one eval; ``confirm()`` runs the confirmation episodes only when needed."""
+        """Record one eval score; ``confirm()`` (the confirmation's score) runs only when needed."""
         self.best_eval_mean = max(self.best_eval_mean, mean)
         if self.converged or mean < self.threshold:
             return False
-        confirm_mean = float(np.mean(confirm()))
+        confirm_mean = float(confirm())
         if confirm_mean < self.threshold:
             return False
         self.converged, self.episode, self.step, self.confirm_mean = (

@@ -23,9 +23,9 @@ from chapter_trl.algos.base import Agent
 from chapter_trl.config import to_yaml, validate
 from chapter_trl.envs import make_env
 from chapter_trl.evaluation import Convergence, Evaluator
-from chapter_trl.replay import make_replay_buffer
+from chapter_trl.replay import make_replay_buffer, parse_strategy
 from chapter_trl.runlog import RunLogger, atomic_write_text
-from chapter_trl.tasks import get_task
+from chapter_trl.tasks import GOAL_TASK_EXAMPLES, get_task
 
 
 def make_run_dir(cfg: DictConfig) -> Path:
@@ -43,8 +43,13 @@ def expected_updates(cfg: DictConfig) -> int:
     return max(1, math.ceil((cfg.total_frames - cfg.collector.init_random_frames) * cfg.optim.utd))
 
 
-def build_replay_buffer(cfg: DictConfig, goal_task=None):
+def build_replay_buffer(cfg: DictConfig, task):
     r = cfg.replay
+    if "h" in parse_strategy(r.strategy) and not task.goal:
+        raise ValueError(
+            f"replay.strategy={r.strategy!r} uses HER, but task={task.name!r} has no goals; "
+            f"HER needs a goal task ({', '.join(GOAL_TASK_EXAMPLES)})"
+        )
     return make_replay_buffer(
         r.strategy,
         r.capacity,
@@ -58,10 +63,26 @@ def build_replay_buffer(cfg: DictConfig, goal_task=None):
         her_strategy=r.her_strategy,
         her_k=r.her_k,
         her_mode=r.her_mode,
-        goal_task=goal_task,
+        goal_task=task.goal_functions,
         storage=r.storage,
         device=cfg.device,
     )
+
+
+def evaluate(evaluator, convergence, log, cfg, episodes: int, frames: int):
+    """One eval (and, when its score reaches the threshold, the confirmation run); returns the
+    score convergence is judged on and the logged metrics."""
+    metric = evaluator.task.metric
+    result = evaluator.run(cfg.eval.episodes)
+    log.log(result.metrics(), episodes)
+
+    def confirm() -> float:
+        confirmation = evaluator.run(cfg.eval.confirm_episodes)
+        log.log(confirmation.metrics("eval/confirm_"), episodes)
+        return confirmation.score(metric)
+
+    convergence.observe(result.score(metric), episodes, frames, confirm)
+    return result.score(metric), result.metrics()
 
 
 def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], action: str) -> dict:
@@ -70,7 +91,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     # Everything that can reject the config runs before the first env step.
     validate(cfg, action)
     task = get_task(cfg.task)
-    rb = build_replay_buffer(cfg)
+    rb = build_replay_buffer(cfg, task)
     torch.set_num_threads(cfg.num_threads)
     torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
@@ -99,6 +120,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     update_credit = 0.0
     next_eval = cfg.eval.every_episodes
     last_eval = float("nan")
+    last_metrics: dict[str, float] = {}
     start = time.perf_counter()
     pbar = tqdm(total=cfg.total_frames, unit="f", disable=not cfg.logger.progress)
     for data in collector:
@@ -135,13 +157,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         # 3. evaluate every eval.every_episodes training episodes
         if episodes >= next_eval:
             next_eval = (episodes // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
-            returns = evaluator.run(cfg.eval.episodes)
-            last_eval = float(returns.mean())
-            log.log({"eval/mean_return": last_eval, "eval/std_return": returns.std()}, episodes)
-            if convergence.observe(
-                last_eval, episodes, frames, lambda: evaluator.run(cfg.eval.confirm_episodes)
-            ):
-                log.log({"eval/confirm_mean_return": convergence.confirm_mean}, episodes)
+            last_eval, last_metrics = evaluate(evaluator, convergence, log, cfg, episodes, frames)
 
         pbar.update(data.numel())
         pbar.set_postfix(
@@ -162,11 +178,14 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         "converged": convergence.converged,
         "episodes_to_convergence": convergence.episode,
         "steps_to_convergence": convergence.step,
-        "confirm_mean_return": convergence.confirm_mean,
+        "confirm_mean": convergence.confirm_mean,
+        "metric": task.metric,
         "threshold": task.threshold,
         "best_eval_mean": None
         if convergence.best_eval_mean == -math.inf
         else convergence.best_eval_mean,
+        "last_eval": {k.removeprefix("eval/"): float(v) for k, v in last_metrics.items()},
+        "success_rate": float(last_metrics["eval/success_rate"]) if task.goal else None,
         "frames": frames,
         "episodes": episodes,
         "updates": agent.n_updates,

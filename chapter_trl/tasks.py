@@ -6,18 +6,34 @@ configs are checked against it before anything is built.
 
 from __future__ import annotations
 
+import re
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
+
+from chapter_trl.envs.goals import (
+    GoalFunctions,
+    MountainCarGoal,
+    make_bitflip,
+    make_mountaincar_goal,
+)
 
 
 @dataclass(frozen=True)
 class Task:
     name: str
-    gym_id: str
+    gym_id: str | None  # a registered gymnasium id, or None when ``factory`` builds the env
     action: str  # "discrete" (DQN) or "continuous" (DDPG/TD3)
-    threshold: float  # mean eval return at which the task counts as solved
-    goal: bool = False  # has achieved/desired goals, so HER applies
+    threshold: float  # solved when the eval ``metric`` reaches it
     gym_kwargs: tuple[tuple[str, object], ...] = ()  # extra gymnasium.make arguments
+    factory: Callable | None = None  # builds the gymnasium env for custom and goal tasks
+    goal_functions: GoalFunctions | None = None  # goal tasks: HER's reward/termination
+    metric: str = "return"  # "return" (mean eval return) or "success" (eval success rate)
     note: str = ""
+
+    @property
+    def goal(self) -> bool:
+        return self.goal_functions is not None
 
 
 TASKS: dict[str, Task] = {
@@ -42,15 +58,40 @@ TASKS: dict[str, Task] = {
             200.0,
             gym_kwargs=(("continuous", True),),
         ),
+        Task(
+            "MountainCar-v0-goal",
+            None,
+            "discrete",
+            -110.0,
+            factory=make_mountaincar_goal,
+            goal_functions=MountainCarGoal.goals,
+            note="goal = car position; eval goal 0.55 +- 0.05 is the flag condition x >= 0.5",
+        ),
     ]
 }
+GOAL_TASK_EXAMPLES = [*(n for n, t in TASKS.items() if t.goal), "BitFlip-<n>"]
+_BITFLIP = re.compile(r"BitFlip-(\d+)$")
 
 
 def get_task(name: str) -> Task:
-    """The table entry for ``name``; an unknown name is an error that lists the known ones."""
-    try:
+    """The table entry for ``name``; an unknown name is an error that lists the known ones.
+
+    ``BitFlip-<n>`` (n >= 1) is generated: the HER paper's bit-flipping task with n bits.
+    """
+    if name in TASKS:
         return TASKS[name]
-    except KeyError:
-        raise ValueError(
-            f"task={name!r} is not a known task; allowed: {', '.join(sorted(TASKS))}"
-        ) from None
+    if (m := _BITFLIP.match(str(name))) and int(m.group(1)) >= 1:
+        n = int(m.group(1))
+        return Task(
+            name,
+            None,
+            "discrete",
+            0.9,
+            factory=partial(make_bitflip, n),
+            goal_functions=make_bitflip(1).unwrapped.goals,
+            metric="success",
+            note=f"{n} bits, random start and goal, at most {n} steps",
+        )
+    raise ValueError(
+        f"task={name!r} is not a known task; allowed: {', '.join(sorted(TASKS))}, BitFlip-<n>"
+    )

@@ -13,7 +13,7 @@ def main(cfg):
     print(
         f"{cfg.task} {state}: episode {summary['episodes_to_convergence']}, "
         f"env step {summary['steps_to_convergence']}, "
-        f"confirmed mean {summary['confirm_mean_return']}, "
+        f"confirmed mean {summary['confirm_mean']}, "
         f"wall {summary['wall_time_s']:.0f}s\nrun folder: {summary['run_dir']}"
     )
 

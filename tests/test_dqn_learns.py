@@ -14,7 +14,7 @@ def test_dqn_solves_cartpole_within_budget(dqn_cfg, tmp_path):
     summary = train(dqn_cfg("seed=1", "total_frames=60000"), make_agent, action="discrete")
     assert summary["best_eval_mean"] >= 195
     assert summary["converged"], summary
-    assert summary["confirm_mean_return"] >= 475
+    assert summary["confirm_mean"] >= 475
     assert summary["frames"] <= 60000
     on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert (

@@ -53,7 +53,7 @@ def test_convergence_needs_the_confirmation():
     def confirm(mean):
         def run():
             calls.append(mean)
-            return np.full(100, mean)
+            return mean
 
         return run
 
@@ -75,8 +75,9 @@ def test_evaluator_runs_whole_greedy_episodes(dqn_cfg):
 
     task = get_task("MountainCar-v0")
     agent = make_agent(dqn_cfg(), make_env(task, 0))
-    returns = Evaluator(task, agent.greedy, seed=0, n_envs=4).run(10)
-    assert returns.shape == (10,)
+    result = Evaluator(task, agent.greedy, seed=0, n_envs=4).run(10)
+    assert result.returns.shape == (10,)
     # an untrained greedy policy never reaches the flag: every episode is cut at 200 steps
-    assert np.all(returns == -200.0)
+    assert np.all(result.returns == -200.0)
+    assert set(result.metrics()) == {"eval/mean_return", "eval/std_return"}
     assert torch.get_num_threads() == 1

@@ -7,7 +7,23 @@ from dataclasses import dataclass, field
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.modules import MLP
 from torchrl.objectives import LossModule
+
+
+def policy_in_keys(env) -> list[str]:
+    """What a policy reads: the observation, and on goal tasks the desired goal too. The goal is
+    not baked into the stored observation, since HER changes it after storage."""
+    keys = env.observation_spec.keys()
+    return ["observation", "desired_goal"] if "desired_goal" in keys else ["observation"]
+
+
+class ConcatMLP(MLP):
+    """TorchRL's MLP (which joins several inputs on the last dim), reading them as floats:
+    BitFlip states are stored as int8."""
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return super().forward(*(x.float() for x in inputs))
 
 
 def make_adam(params, lr: float) -> torch.optim.Adam:

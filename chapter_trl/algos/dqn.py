@@ -5,23 +5,24 @@ from __future__ import annotations
 import torch
 from tensordict.nn import TensorDictSequential
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, EGreedyModule, QValueActor
+from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-from chapter_trl.algos.base import Agent, make_adam
+from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_keys
 
 
 def make_model(cfg, env: EnvBase) -> QValueActor:
-    """A Q-value actor over an MLP; actions are categorical indices."""
+    """A Q-value actor over an MLP; actions are categorical indices. On goal tasks the MLP reads
+    the observation and the desired goal, joined inside the network."""
     action_spec = env.action_spec
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    mlp = MLP(
-        in_features=obs_dim,
+    in_keys = policy_in_keys(env)
+    mlp = ConcatMLP(
+        in_features=sum(env.observation_spec[k].shape[-1] for k in in_keys),
         out_features=action_spec.space.n,
         num_cells=list(cfg.network.hidden),
         activation_class=torch.nn.ReLU,
     )
-    return QValueActor(mlp, in_keys=["observation"], spec=action_spec)
+    return QValueActor(mlp, in_keys=in_keys, spec=action_spec)
 
 
 def make_loss(cfg, actor: QValueActor) -> DQNLoss:

@@ -9,7 +9,7 @@ stop_on_convergence: true
 
 collector:
   frames_per_batch: 16
-  init_random_frames: 1000
+  init_random_frames: 1024  # a multiple of frames_per_batch
 
 replay:
   strategy: baseline    # baseline, c, p, h, cp, ch, ph, chp (or CER, PER, HER, CPER, CHER, HPER, CHPER)

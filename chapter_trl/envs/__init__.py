@@ -3,25 +3,24 @@
 from __future__ import annotations
 
 import gymnasium as gym
-from torchrl.envs import Compose, GymEnv, RewardSum, StepCounter, TransformedEnv
-
-from chapter_trl.tasks import Task
+from torchrl.envs import Compose, GymWrapper, RewardSum, StepCounter, TransformedEnv
 
 
-def make_gym_env(task: Task) -> gym.Env:
+def make_gym_env(task) -> gym.Env:
     """A bare gymnasium env for ``task`` (with its time limit), used by the evaluator."""
+    if task.factory is not None:
+        return task.factory(**dict(task.gym_kwargs))
     return gym.make(task.gym_id, **dict(task.gym_kwargs))
 
 
-def make_env(task: Task, seed: int, device: str = "cpu") -> TransformedEnv:
+def make_env(task, seed: int, device: str = "cpu") -> TransformedEnv:
     """The TorchRL training env: categorical actions, per-episode return and length.
 
     Gymnasium's ``terminated``/``truncated`` pass through as TorchRL's ``terminated``/``truncated``;
     the losses bootstrap on ``terminated`` only, so a time-limit cut is not a terminal state.
+    Goal tasks' dict observations become ``observation``, ``achieved_goal``, ``desired_goal``.
     """
-    base = GymEnv(
-        task.gym_id, categorical_action_encoding=True, device=device, **dict(task.gym_kwargs)
-    )
+    base = GymWrapper(make_gym_env(task), categorical_action_encoding=True, device=device)
     env = TransformedEnv(base, Compose(StepCounter(), RewardSum()))
     env.set_seed(seed)
     return env

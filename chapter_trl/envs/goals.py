@@ -1,0 +1,139 @@
+"""Goal tasks: gymnasium envs with ``observation``/``achieved_goal``/``desired_goal`` observations
+(the gymnasium-robotics GoalEnv convention) and vectorized torch goal functions.
+
+The same goal functions serve the env's own step and HER's relabelling, so a relabelled reward
+or termination is exactly what the env would have returned for that goal.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+
+class GoalFunctions:
+    """Base of a task's goal functions. ``achieved_goal`` is the post-step achieved goal, shaped
+    [B, goal_dim]; ``td`` is the batch of transitions (for tasks whose reward needs more)."""
+
+    def compute_reward(self, achieved_goal, desired_goal, td=None) -> torch.Tensor:
+        raise NotImplementedError
+
+    def compute_terminated(self, achieved_goal, desired_goal, td=None) -> torch.Tensor:
+        raise NotImplementedError
+
+    def is_success(self, achieved_goal, desired_goal) -> torch.Tensor:
+        return self.compute_terminated(achieved_goal, desired_goal)
+
+
+def _one(fn, achieved, desired) -> float:
+    """Call a batched goal function on one transition of numpy arrays."""
+    a = torch.as_tensor(np.asarray(achieved, dtype=np.float32))[None]
+    d = torch.as_tensor(np.asarray(desired, dtype=np.float32))[None]
+    return fn(a, d).reshape(-1)[0].item()
+
+
+# --- BitFlip (Andrychowicz et al., 2017, section 3.1) -------------------------------------------
+class BitFlipGoals(GoalFunctions):
+    """Reward -1 until the state equals the goal, then 0; success ends the episode."""
+
+    def compute_terminated(self, achieved_goal, desired_goal, td=None):
+        return (achieved_goal == desired_goal).all(-1, keepdim=True)
+
+    def compute_reward(self, achieved_goal, desired_goal, td=None):
+        return self.compute_terminated(achieved_goal, desired_goal).float() - 1.0
+
+
+class BitFlipEnv(gym.Env):
+    """n bits; action i flips bit i; the goal is a random n-bit vector (start random too); the
+    achieved goal is the state. Episodes last at most n steps (time-limit truncation)."""
+
+    goals = BitFlipGoals()
+
+    def __init__(self, n: int = 10):
+        self.n = n
+        bits = spaces.MultiBinary(n)
+        self.observation_space = spaces.Dict(
+            {"observation": bits, "achieved_goal": bits, "desired_goal": bits}
+        )
+        self.action_space = spaces.Discrete(n)
+
+    def _obs(self):
+        return {
+            "observation": self.state.copy(),
+            "achieved_goal": self.state.copy(),
+            "desired_goal": self.goal.copy(),
+        }
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.state = self.np_random.integers(0, 2, self.n).astype(np.int8)
+        self.goal = self.np_random.integers(0, 2, self.n).astype(np.int8)
+        while np.array_equal(self.state, self.goal):
+            self.goal = self.np_random.integers(0, 2, self.n).astype(np.int8)
+        return self._obs(), {"is_success": False}
+
+    def step(self, action):
+        self.state[int(action)] ^= 1
+        success = bool(np.array_equal(self.state, self.goal))
+        reward = _one(self.goals.compute_reward, self.state, self.goal)
+        return self._obs(), reward, success, False, {"is_success": success}
+
+
+# --- goal versions of classic-control tasks -----------------------------------------------------
+class PositionGoals(GoalFunctions):
+    """Success when the achieved position is within ``tol`` of the goal; the reward is the
+    original task's constant step reward (so HER changes only where bootstrapping stops)."""
+
+    def __init__(self, tol: float, step_reward: float):
+        self.tol = tol
+        self.step_reward = step_reward
+
+    def compute_terminated(self, achieved_goal, desired_goal, td=None):
+        return ((achieved_goal - desired_goal).abs() <= self.tol).all(-1, keepdim=True)
+
+    def compute_reward(self, achieved_goal, desired_goal, td=None):
+        return torch.full(achieved_goal.shape[:-1] + (1,), self.step_reward)
+
+
+class MountainCarGoal(gym.Wrapper):
+    """MountainCar with goal = a car position; achieved goal = the car's position.
+
+    The evaluation goal 0.55 with tolerance 0.05 makes success "0.5 <= x <= 0.6", and x never
+    exceeds 0.6, so success is the original flag condition x >= 0.5. The env's desired goal is
+    always that evaluation goal; HER supplies the other goals. Reward: the original -1 per step.
+    """
+
+    EVAL_GOAL = 0.55
+    goals = PositionGoals(tol=0.05, step_reward=-1.0)
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        low, high = env.observation_space.low, env.observation_space.high
+        pos = spaces.Box(low[:1], high[:1], dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": env.observation_space, "achieved_goal": pos, "desired_goal": pos}
+        )
+        self.goal = np.array([self.EVAL_GOAL], dtype=np.float32)
+
+    def _obs(self, obs):
+        return {"observation": obs, "achieved_goal": obs[:1].copy(), "desired_goal": self.goal}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._obs(obs), {**info, "is_success": False}
+
+    def step(self, action):
+        obs, reward, _, truncated, info = self.env.step(action)
+        success = bool(_one(self.goals.compute_terminated, obs[:1], self.goal))
+        reward = _one(self.goals.compute_reward, obs[:1], self.goal)
+        return self._obs(obs), reward, success, truncated, {**info, "is_success": success}
+
+
+def make_mountaincar_goal(**kwargs) -> gym.Env:
+    return MountainCarGoal(gym.make("MountainCar-v0", **kwargs))
+
+
+def make_bitflip(n: int, max_episode_steps: int | None = None) -> gym.Env:
+    return gym.wrappers.TimeLimit(BitFlipEnv(n), max_episode_steps or n)

@@ -1,0 +1,65 @@
+"""Goal tasks: goal functions on recorded rollouts reproduce the env's reward and termination."""
+
+import numpy as np
+import pytest
+import torch
+
+from chapter_trl.algos.dqn import make_agent
+from chapter_trl.envs import make_env
+from chapter_trl.loop import train
+from chapter_trl.tasks import get_task
+
+
+@pytest.mark.parametrize("name", ["BitFlip-6", "MountainCar-v0-goal"])
+def test_goal_functions_reproduce_the_envs_reward_and_termination(name):
+    task = get_task(name)
+    env = make_env(task, seed=0)
+    torch.manual_seed(0)
+    rollout = env.rollout(2000, break_when_any_done=False)  # random actions, many episodes
+    nxt = rollout["next"]
+    fns = task.goal_functions
+    reward = fns.compute_reward(nxt["achieved_goal"], nxt["desired_goal"], rollout)
+    terminated = fns.compute_terminated(nxt["achieved_goal"], nxt["desired_goal"], rollout)
+    torch.testing.assert_close(reward.float(), nxt["reward"])
+    assert torch.equal(terminated, nxt["terminated"])
+    if name.startswith("BitFlip"):
+        assert nxt["terminated"].any(), "random play on 6 bits should reach some goals"
+
+
+def test_mountaincar_goal_matches_the_original_task_at_the_eval_goal():
+    import gymnasium as gym
+
+    from chapter_trl.envs import make_gym_env
+
+    goal_env, plain = make_gym_env(get_task("MountainCar-v0-goal")), gym.make("MountainCar-v0")
+    rng = np.random.default_rng(0)
+    for episode in range(3):
+        obs, _ = goal_env.reset(seed=episode)
+        plain_obs, _ = plain.reset(seed=episode)
+        # push right in phase with the velocity: reaches the flag
+        for _ in range(200):
+            a = 2 if plain_obs[1] >= 0 else 0
+            a = a if rng.random() > 0.1 else 1
+            obs, r, term, trunc, info = goal_env.step(a)
+            plain_obs, pr, pterm, ptrunc, _ = plain.step(a)
+            np.testing.assert_array_equal(obs["observation"], plain_obs)
+            assert r == pr and trunc == ptrunc
+            assert term == (plain_obs[0] >= 0.5) and info["is_success"] == term
+            if term or trunc:
+                break
+        assert term, "the scripted policy reaches the flag"
+
+
+def test_her_on_a_task_without_goals_is_refused(dqn_cfg, tmp_path):
+    with pytest.raises(ValueError, match="replay.strategy='h'.*task='CartPole-v1' has no goals"):
+        train(dqn_cfg("replay.strategy=h"), make_agent, action="discrete")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_her_solves_bitflip_15_and_plain_dqn_does_not(dqn_cfg, tmp_path):
+    budget = ["task=BitFlip-15", "total_frames=8000", "stop_on_convergence=false"]
+    her = train(dqn_cfg(*budget, "replay.strategy=h"), make_agent, action="discrete")
+    assert her["success_rate"] >= 0.9 and her["converged"]
+    plain = train(dqn_cfg(*budget, f"run_dir={tmp_path / 'plain'}"), make_agent, action="discrete")
+    assert plain["best_eval_mean"] < 0.2
