@@ -43,6 +43,9 @@ class Agent:
     target_updater: object
     max_grad_norm: float | None = None
     exploration: TensorDictModuleBase | None = None  # has .step(frames) to anneal its noise
+    # loss term -> every how many updates it is optimised (TD3's delayed actor: loss_actor=2);
+    # an optimizer keyed by a loss term steps only when that term is optimised
+    loss_every: dict[str, int] = field(default_factory=dict)
     n_updates: int = field(default=0, init=False)
 
     def update(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
@@ -55,14 +58,20 @@ class Agent:
         of the correction. Without PER, w_i = 1 and both reduce to the plain mean.
         """
         out = self.loss(batch)
-        loss = sum(v.mean() for k, v in out.items() if k.startswith("loss"))
+        active = [
+            k
+            for k in out.keys()
+            if k.startswith("loss") and self.n_updates % self.loss_every.get(k, 1) == 0
+        ]
+        loss = sum(out[k].mean() for k in active)
         for opt in self.optimizers.values():
             opt.zero_grad(set_to_none=True)
         loss.backward()
         if self.max_grad_norm:
             torch.nn.utils.clip_grad_norm_(self.loss.parameters(), self.max_grad_norm)
-        for opt in self.optimizers.values():
-            opt.step()
+        for name, opt in self.optimizers.items():
+            if name in active:
+                opt.step()
         self.target_updater.step()
         self.n_updates += 1
         # TorchRL's losses write the *squared* TD error; PER wants |delta|.

@@ -62,7 +62,7 @@ def make_agent(cfg, env: EnvBase) -> Agent:
         policy=TensorDictSequential(actor, explore),
         greedy=actor,
         loss=loss,
-        optimizers={"": make_adam(loss.parameters(), cfg.optim.lr)},
+        optimizers={"loss": make_adam(loss.parameters(), cfg.optim.lr)},
         target_updater=make_target_updater(cfg, loss),
         max_grad_norm=cfg.optim.max_grad_norm,
         exploration=explore,

@@ -23,8 +23,13 @@ class GoalFunctions:
     def compute_terminated(self, achieved_goal, desired_goal, td=None) -> torch.Tensor:
         raise NotImplementedError
 
-    def is_success(self, achieved_goal, desired_goal) -> torch.Tensor:
-        return self.compute_terminated(achieved_goal, desired_goal)
+    def compute_reward_and_terminated(self, achieved_goal, desired_goal, td=None):
+        """Both at once, for HER's relabelling; tasks whose reward follows from success share
+        the comparison by overriding this."""
+        return (
+            self.compute_reward(achieved_goal, desired_goal, td),
+            self.compute_terminated(achieved_goal, desired_goal, td),
+        )
 
 
 def _one(fn, achieved, desired) -> float:
@@ -43,6 +48,10 @@ class BitFlipGoals(GoalFunctions):
 
     def compute_reward(self, achieved_goal, desired_goal, td=None):
         return self.compute_terminated(achieved_goal, desired_goal).float() - 1.0
+
+    def compute_reward_and_terminated(self, achieved_goal, desired_goal, td=None):
+        reached = self.compute_terminated(achieved_goal, desired_goal)
+        return reached.float() - 1.0, reached
 
 
 class BitFlipEnv(gym.Env):

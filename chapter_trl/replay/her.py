@@ -17,6 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import TensorDictReplayBuffer
@@ -37,39 +38,70 @@ class GoalFunctions(Protocol):
         """Whether the step ends the episode under ``desired_goal``: bool [B, 1]."""
 
 
-def relabel(td: TensorDictBase, goals: torch.Tensor, goal_task: GoalFunctions) -> None:
-    """Give every transition of ``td`` the goal ``goals``, recomputing reward and termination."""
-    td.set(GOAL, goals.to(td.get(GOAL).dtype))
-    td.set(NEXT_GOAL, goals.to(td.get(GOAL).dtype))
-    achieved = td.get(NEXT_ACHIEVED)
-    reward = td.get(("next", "reward"))
-    terminated = td.get(("next", "terminated"))
-    new_reward = goal_task.compute_reward(achieved, goals, td).reshape(reward.shape)
-    new_terminated = goal_task.compute_terminated(achieved, goals, td).reshape(terminated.shape)
-    td.set(("next", "reward"), new_reward.to(reward.dtype))
-    td.set(("next", "terminated"), new_terminated.to(torch.bool))
-    truncated = td.get(("next", "truncated"), None)
-    done = (
-        new_terminated
-        if truncated is None
-        else new_terminated | truncated.reshape(terminated.shape)
+def reward_and_terminated(goal_task, achieved_goal, desired_goal, td):
+    """Both goal functions; a task may offer ``compute_reward_and_terminated`` to share the work
+    (most rewards are a function of whether the goal was reached)."""
+    both = getattr(goal_task, "compute_reward_and_terminated", None)
+    if both is not None:
+        return both(achieved_goal, desired_goal, td)
+    return (
+        goal_task.compute_reward(achieved_goal, desired_goal, td),
+        goal_task.compute_terminated(achieved_goal, desired_goal, td),
     )
-    td.set(("next", "done"), done)
 
 
-def goal_steps(
-    strategy: str, t: torch.Tensor, first: torch.Tensor, last: torch.Tensor
-) -> torch.Tensor:
-    """Episode steps whose next achieved goal becomes the new goal of step ``t``.
+def relabel(
+    td: TensorDictBase,
+    goals: torch.Tensor,
+    goal_task: GoalFunctions,
+    mask: torch.Tensor | None = None,
+) -> None:
+    """Give the transitions of ``td`` selected by ``mask`` (all when None) the goals ``goals``
+    (one row per transition of ``td``; unselected rows are ignored), recomputing their reward
+    and termination in place.
 
-    ``first``/``last`` bound the usable steps of each transition's episode (inclusive). future:
-    uniform on [t, last]; final: last; episode: uniform on [first, last].
+    Works on the batch's tensors with ``torch.where`` rather than on a masked sub-tensordict:
+    indexing and writing back a sub-tensordict costs ~10x more at batch 256.
+    """
+    nxt = td.get("next")
+    goal, reward, terminated = td.get(GOAL), nxt.get("reward"), nxt.get("terminated")
+    goals = goals.to(goal.dtype).reshape(goal.shape)
+    new_reward, new_term = reward_and_terminated(goal_task, nxt.get(ACHIEVED), goals, td)
+    new_reward = new_reward.reshape(reward.shape).to(reward.dtype)
+    new_term = new_term.reshape(terminated.shape).to(torch.bool)
+    if mask is not None:
+        goals = torch.where(mask.reshape(-1, *([1] * (goal.ndim - 1))), goals, goal)
+        m = mask.reshape(-1, *([1] * (reward.ndim - 1)))
+        new_reward = torch.where(m, new_reward, reward)
+        new_term = torch.where(m, new_term, terminated)
+    truncated = nxt.get("truncated", None)
+    done = new_term if truncated is None else new_term | truncated.reshape(new_term.shape)
+    # in place: a sampled batch owns its tensors (gathered copies), and copy_ is ~3x cheaper
+    # than TensorDict.set
+    goal.copy_(goals)
+    nxt.get(GOAL).copy_(goals)
+    reward.copy_(new_reward)
+    terminated.copy_(new_term)
+    nxt.get("done").copy_(done)
+
+
+def goal_steps(strategy: str, t, first, last, u):
+    """Episode steps whose next achieved goal becomes the new goal of step ``t`` (numpy arrays).
+
+    ``first``/``last`` bound the usable steps of each transition's episode (inclusive); ``u`` are
+    uniform draws in [0, 1). future: uniform on [t, last]; final: last; episode: uniform on
+    [first, last].
     """
     if strategy == "final":
-        return last.clone()
+        return last.copy()
     low = t if strategy == "future" else first
     span = last - low + 1
-    return low + (torch.rand(t.shape) * span).long().clamp_max(span - 1)
+    return low + np.minimum((u * span).astype(np.int64), span - 1)
+
+
+def _uniform(n: int) -> np.ndarray:
+    """Uniform draws from torch's global RNG, so a seeded run is reproducible end to end."""
+    return torch.rand(n, dtype=torch.float64).numpy()
 
 
 class HindsightReplayBuffer(TensorDictReplayBuffer):
@@ -104,13 +136,18 @@ class HindsightReplayBuffer(TensorDictReplayBuffer):
         self.n_envs = n_envs
         self._capacity = self._storage.max_size
         self._n_written = 0
-        self._ep_first = torch.full((self._capacity,), -1, dtype=torch.long)
-        self._ep_last = torch.full((self._capacity,), -1, dtype=torch.long)
-        self._running_first = torch.full((n_envs,), -1, dtype=torch.long)  # per env, -1: none
+        # Bookkeeping lives in numpy (a 1-transition write costs ~20 us there, ~150 us as torch
+        # ops); sampling reads it through zero-copy torch views.
+        self._first = np.full(self._capacity, -1, dtype=np.int64)
+        self._last = np.full(self._capacity, -1, dtype=np.int64)
+        self._ep_first = torch.from_numpy(self._first)
+        self._ep_last = torch.from_numpy(self._last)
+        self._running_first = np.full(n_envs, -1, dtype=np.int64)  # per env, -1: none
 
     # --- writing -------------------------------------------------------------------------------
     def extend(self, tensordicts: TensorDictBase, *, update_priority: bool | None = None):
-        tensordicts = tensordicts.reshape(-1)
+        if tensordicts.ndim != 1:
+            tensordicts = tensordicts.reshape(-1)
         n = tensordicts.numel()
         if n % self.n_envs:
             raise ValueError(
@@ -125,72 +162,75 @@ class HindsightReplayBuffer(TensorDictReplayBuffer):
 
     def _record(self, done: torch.Tensor) -> None:
         """Episode bounds for the ``done.numel()`` transitions just written, O(batch)."""
-        s, cap = self.n_envs, self._capacity
-        pos = (self._n_written + torch.arange(done.numel())).view(-1, s)  # [T, n_envs]
-        done = done.view(-1, s)
+        s, cap, n = self.n_envs, self._capacity, done.numel()
+        done = done.numpy().reshape(-1, s)
+        pos = (self._n_written + np.arange(n)).reshape(-1, s)  # [T, n_envs]
+        if not done.any():  # the common write: every env's episode runs on
+            first = np.where(self._running_first < 0, pos[0], self._running_first)
+            slots = pos.reshape(-1) % cap
+            self._first[slots] = np.broadcast_to(first, pos.shape).reshape(-1)
+            self._last[slots] = -1
+            self._running_first = first
+            self._n_written += n
+            return
         # first: a new episode starts at row 0 (if none runs) or right after a done
-        starts = torch.zeros_like(done)
+        starts = np.empty_like(done)
         starts[0] = self._running_first < 0
         starts[1:] = done[:-1]
-        first = torch.where(starts, pos, torch.full_like(pos, -1))
-        first[0] = torch.where(starts[0], pos[0], self._running_first)
-        first = first.cummax(0).values
+        first = np.where(starts, pos, -1)
+        first[0] = np.where(starts[0], pos[0], self._running_first)
+        first = np.maximum.accumulate(first, axis=0)
         # last: the next done at or after each row, -1 while the episode runs
-        big = torch.iinfo(torch.long).max
-        ends = torch.where(done, pos, torch.full_like(pos, big)).flip(0).cummin(0).values.flip(0)
-        last = torch.where(ends == big, torch.full_like(ends, -1), ends)
+        big = np.iinfo(np.int64).max
+        ends = np.minimum.accumulate(np.where(done, pos, big)[::-1], axis=0)[::-1]
+        last = np.where(ends == big, -1, ends)
         # episodes that started in earlier writes and end here: write their end back
-        oldest = max(0, self._n_written + done.numel() - cap)
-        for e in range(s):
-            if self._running_first[e] >= 0 and done[:, e].any():
-                run = torch.arange(max(self._running_first[e].item(), oldest), pos[0, e], s)
-                run = run[(run - pos[0, e]) % s == 0]
-                self._ep_last[run % cap] = last[0, e]
+        oldest = max(0, self._n_written + n - cap)
+        for e in np.flatnonzero((self._running_first >= 0) & done.any(0)):
+            start = max(self._running_first[e], oldest)
+            start += (pos[0, e] - start) % s  # on env e's stride
+            self._last[np.arange(start, pos[0, e], s) % cap] = last[0, e]
         slots = pos.reshape(-1) % cap
-        self._ep_first[slots] = first.reshape(-1)
-        self._ep_last[slots] = last.reshape(-1)
-        self._running_first = torch.where(done[-1], torch.full_like(first[-1], -1), first[-1])
-        self._n_written += done.numel()
+        self._first[slots] = first.reshape(-1)
+        self._last[slots] = last.reshape(-1)
+        self._running_first = np.where(done[-1], -1, first[-1])
+        self._n_written += n
 
     # --- sampling ------------------------------------------------------------------------------
     def _sample(self, batch_size: int) -> tuple[Any, dict]:
         data, info = super()._sample(batch_size)
-        slots = torch.as_tensor(info["index"]).reshape(-1)
-        last = self._ep_last[slots]
-        mask = (torch.rand(slots.shape) < self.relabel_fraction) & (last >= 0)
+        # index arithmetic in numpy: ~1 us an op where torch takes ~5 us at batch 256
+        slots = torch.as_tensor(info["index"]).reshape(-1).numpy()
+        last = self._last[slots]
+        mask = (_uniform(slots.size) < self.relabel_fraction) & (last >= 0)
         with data.unlock_():
-            data.set("her_relabelled", mask.clone())
-        if not mask.any():
-            return data, info
-        slots, last = slots[mask], last[mask]
-        pos = self._position(slots)
-        if self.strategy == "random":
-            goal_slots = torch.randint(len(self._storage), slots.shape)
-        else:
-            oldest = max(0, self._n_written - self._capacity)
-            first = self._ep_first[slots]
-            # first usable step: the oldest still stored, on the episode's stride
-            first = torch.where(
-                first < oldest,
-                first + (oldest - first + self.n_envs - 1) // self.n_envs * self.n_envs,
-                first,
-            )
-            step = lambda p: (p - first) // self.n_envs
-            t_goal = goal_steps(self.strategy, step(pos), step(first), step(last))
-            goal_slots = (first + t_goal * self.n_envs) % self._capacity
-        goals = self._storage._storage.get(NEXT_ACHIEVED)[goal_slots]
-        sub = data[mask]
-        relabel(sub, goals, self.goal_task)
-        with data.unlock_():
-            data[mask] = sub
+            data.set("her_relabelled", torch.from_numpy(mask))
+            if mask.any():
+                # goals for every row (a row not relabelled points at itself): a dense gather
+                # and torch.where beat boolean-mask indexing at this size
+                goal_slots = np.where(mask, self._goal_slots(slots), slots)
+                goals = self._storage._storage.get(NEXT_ACHIEVED)[torch.from_numpy(goal_slots)]
+                relabel(data, goals, self.goal_task, torch.from_numpy(mask))
         return data, info
 
-    def _position(self, slots: torch.Tensor) -> torch.Tensor:
-        """Global write position of each slot (the newest write that landed in it)."""
-        cap, n = self._capacity, self._n_written
-        cursor = n % cap
-        wraps = (n // cap) - (slots >= cursor).long()  # slots at/after the cursor are one lap older
-        return wraps * cap + slots
+    def _goal_slots(self, slots: np.ndarray) -> np.ndarray:
+        """Storage slots of the goals for the transitions in ``slots``; meaningful for those of
+        finished episodes (for the others: some valid slot, to be ignored)."""
+        if self.strategy == "random":
+            return (_uniform(slots.size) * len(self._storage)).astype(np.int64)
+        s, cap, n = self.n_envs, self._capacity, self._n_written
+        # global write position of each slot: slots at/after the cursor are one lap older
+        pos = (n // cap - (slots >= n % cap)) * cap + slots
+        last = self._last[slots]
+        last = np.where(last >= 0, last, pos)  # running episode: its latest step, ignored
+        # first usable step of the episode: the oldest still stored, on the episode's stride
+        oldest = max(0, n - cap)
+        first = self._first[slots]
+        first = np.where(first < oldest, first + (oldest - first + s - 1) // s * s, first)
+        t = goal_steps(
+            self.strategy, (pos - first) // s, 0 * first, (last - first) // s, _uniform(slots.size)
+        )
+        return (first + t * s) % cap
 
     # --- checkpointing -------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -205,9 +245,9 @@ class HindsightReplayBuffer(TensorDictReplayBuffer):
 
     def _load_her(self, her: dict[str, Any]) -> None:
         self._n_written = her["n_written"]
-        self._ep_first = her["ep_first"].clone()
-        self._ep_last = her["ep_last"].clone()
-        self._running_first = her["running_first"].clone()
+        self._first[:] = np.asarray(her["ep_first"])  # in place: the torch views stay valid
+        self._last[:] = np.asarray(her["ep_last"])
+        self._running_first = np.array(her["running_first"], dtype=np.int64)
 
     def dumps(self, path) -> None:
         super().dumps(path)
@@ -222,7 +262,7 @@ class HindsightReplayBuffer(TensorDictReplayBuffer):
             "n_written": self._n_written,
             "ep_first": self._ep_first,
             "ep_last": self._ep_last,
-            "running_first": self._running_first,
+            "running_first": torch.from_numpy(self._running_first),
         }
 
 
@@ -277,16 +317,15 @@ class HindsightStoreReplayBuffer(TensorDictReplayBuffer):
 
     def _relabelled(self, episode: TensorDictBase) -> TensorDictBase:
         length = episode.numel()
-        t = torch.arange(length).repeat_interleave(self.k)
+        t = np.repeat(np.arange(length), self.k)
         if self.strategy == "random" and len(self._storage):
-            goals = self._storage._storage.get(NEXT_ACHIEVED)[
-                torch.randint(len(self._storage), t.shape)
-            ]
+            stored = (_uniform(t.size) * len(self._storage)).astype(np.int64)
+            goals = self._storage._storage.get(NEXT_ACHIEVED)[torch.from_numpy(stored)]
         else:
             strategy = "episode" if self.strategy == "random" else self.strategy
-            steps = goal_steps(strategy, t, torch.zeros_like(t), torch.full_like(t, length - 1))
-            goals = episode.get(NEXT_ACHIEVED)[steps]
-        copies = episode[t].clone()
+            steps = goal_steps(strategy, t, 0 * t, np.full_like(t, length - 1), _uniform(t.size))
+            goals = episode.get(NEXT_ACHIEVED)[torch.from_numpy(steps)]
+        copies = episode[torch.from_numpy(t)].clone()
         relabel(copies, goals, self.goal_task)
         return copies
 

@@ -1,0 +1,112 @@
+"""DDPG and TD3 factories: actor and critic MLPs, TorchRL's DDPGLoss / TD3Loss, soft targets,
+Gaussian or Ornstein-Uhlenbeck exploration noise."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.envs import EnvBase
+from torchrl.modules import (
+    AdditiveGaussianModule,
+    OrnsteinUhlenbeckProcessModule,
+    TanhModule,
+    ValueOperator,
+)
+from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss
+
+from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_keys
+
+ALGOS = ("ddpg", "td3")
+NOISES = ("gaussian", "ou")
+
+
+def make_actor(cfg, env: EnvBase) -> TensorDictSequential:
+    """MLP -> tanh, scaled to the task's action bounds (Pendulum: [-2, 2])."""
+    in_keys = policy_in_keys(env)
+    spec = env.action_spec
+    mlp = ConcatMLP(
+        in_features=sum(env.observation_spec[k].shape[-1] for k in in_keys),
+        out_features=spec.shape[-1],
+        num_cells=list(cfg.network.hidden),
+        activation_class=torch.nn.ReLU,
+    )
+    return TensorDictSequential(
+        TensorDictModule(mlp, in_keys=in_keys, out_keys=["action_param"]),
+        TanhModule(in_keys=["action_param"], out_keys=["action"], spec=spec),
+    )
+
+
+def make_critic(cfg, env: EnvBase) -> ValueOperator:
+    in_keys = [*policy_in_keys(env), "action"]
+    mlp = ConcatMLP(
+        in_features=sum(env.full_spec[k].shape[-1] for k in in_keys if k != "action")
+        + env.action_spec.shape[-1],
+        out_features=1,
+        num_cells=list(cfg.network.hidden),
+        activation_class=torch.nn.ReLU,
+    )
+    return ValueOperator(mlp, in_keys=in_keys)
+
+
+def make_exploration(cfg, env: EnvBase):
+    x = cfg.exploration
+    if x.noise == "gaussian":
+        return AdditiveGaussianModule(
+            env.action_spec,
+            sigma_init=float(x.sigma_init),
+            sigma_end=float(x.sigma_end),
+            annealing_num_steps=int(x.annealing_frames),
+        )
+    return OrnsteinUhlenbeckProcessModule(
+        env.action_spec, sigma=float(x.sigma_init), annealing_num_steps=int(x.annealing_frames)
+    )
+
+
+def make_loss(cfg, actor, critic, env: EnvBase):
+    """Per-sample losses (``reduction="none"``): the agent applies PER weights as the paper does."""
+    if cfg.algo == "td3":
+        loss = TD3Loss(
+            actor,
+            critic,
+            action_spec=env.action_spec,
+            num_qvalue_nets=2,
+            policy_noise=cfg.td3.policy_noise,
+            noise_clip=cfg.td3.noise_clip,
+            loss_function=cfg.loss.loss_function,
+            reduction="none",
+        )
+    else:
+        loss = DDPGLoss(
+            actor,
+            critic,
+            loss_function=cfg.loss.loss_function,
+            delay_actor=True,
+            delay_value=True,
+            reduction="none",
+        )
+    loss.make_value_estimator(gamma=cfg.loss.gamma)
+    return loss
+
+
+def make_agent(cfg, env: EnvBase) -> Agent:
+    actor = make_actor(cfg, env)
+    critic = make_critic(cfg, env)
+    loss = make_loss(cfg, actor, critic, env)
+    explore = make_exploration(cfg, env)
+    critic_params = loss.qvalue_network_params if cfg.algo == "td3" else loss.value_network_params
+    critic_loss = "loss_qvalue" if cfg.algo == "td3" else "loss_value"
+    return Agent(
+        policy=TensorDictSequential(actor, explore),
+        greedy=actor,
+        loss=loss,
+        optimizers={
+            "loss_actor": make_adam(
+                loss.actor_network_params.values(True, True), cfg.optim.lr_actor
+            ),
+            critic_loss: make_adam(critic_params.values(True, True), cfg.optim.lr_critic),
+        },
+        target_updater=SoftUpdate(loss, tau=cfg.target.tau),
+        max_grad_norm=cfg.optim.max_grad_norm,
+        exploration=explore,
+        loss_every={"loss_actor": cfg.td3.policy_delay if cfg.algo == "td3" else 1},
+    )
