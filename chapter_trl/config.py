@@ -52,7 +52,9 @@ def validate(cfg: DictConfig, action: str) -> None:
         ">= 0",
     )
     _require(cfg.optim.utd > 0, "optim.utd", cfg.optim.utd, "> 0 (updates per collected frame)")
-    _require(cfg.optim.lr > 0, "optim.lr", cfg.optim.lr, "> 0")
+    for key in ("lr", "lr_actor", "lr_critic"):
+        if key in cfg.optim:
+            _require(cfg.optim[key] > 0, f"optim.{key}", cfg.optim[key], "> 0")
     _require(0 < cfg.loss.gamma <= 1, "loss.gamma", cfg.loss.gamma, "in (0, 1]")
     _require(cfg.replay.capacity > 0, "replay.capacity", cfg.replay.capacity, "a positive integer")
     _require(
@@ -78,6 +80,16 @@ def validate(cfg: DictConfig, action: str) -> None:
             cfg.exploration.eps_end,
             f"<= exploration.eps_init={cfg.exploration.eps_init}",
         )
+    if action == "continuous":
+        from chapter_trl.algos.ddpg import ALGOS, NOISES
+
+        _require(cfg.algo in ALGOS, "algo", cfg.algo, f"one of {', '.join(ALGOS)}")
+        x = cfg.exploration
+        _require(x.noise in NOISES, "exploration.noise", x.noise, f"one of {', '.join(NOISES)}")
+        for key in ("sigma_init", "sigma_end"):
+            _require(x[key] >= 0, f"exploration.{key}", x[key], ">= 0")
+        if cfg.algo == "td3":
+            _require(cfg.td3.policy_delay >= 1, "td3.policy_delay", cfg.td3.policy_delay, ">= 1")
     _require(cfg.eval.episodes > 0, "eval.episodes", cfg.eval.episodes, "a positive integer")
     _require(
         cfg.eval.every_episodes > 0,

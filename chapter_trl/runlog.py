@@ -23,6 +23,23 @@ def atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def summary_line(summary: dict) -> str:
+    """What a recipe prints at the end: when it converged, and where the run folder is."""
+    if summary["converged"]:
+        state = (
+            f"converged: episode {summary['episodes_to_convergence']}, "
+            f"env step {summary['steps_to_convergence']}, "
+            f"confirmed {summary['metric']} {summary['confirm_mean']:.4g}"
+        )
+    else:
+        state = f"did not converge (best eval {summary['metric']} {summary['best_eval_mean']})"
+    return (
+        f"{summary['task']} {summary['strategy']} seed {summary['seed']} {state}, "
+        f"{summary['frames']} frames, wall {summary['wall_time_s']:.0f}s\n"
+        f"run folder: {summary['run_dir']}"
+    )
+
+
 class RunLogger:
     """Fans scalars out to TorchRL's CSVLogger and WandbLogger and keeps the curves for the plot."""
 

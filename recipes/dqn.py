@@ -4,18 +4,12 @@ import hydra
 
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.loop import train
+from chapter_trl.runlog import summary_line
 
 
 @hydra.main(config_path="config", config_name="dqn", version_base="1.3")
 def main(cfg):
-    summary = train(cfg, make_agent, action="discrete")
-    state = "converged" if summary["converged"] else "did not converge"
-    print(
-        f"{cfg.task} {state}: episode {summary['episodes_to_convergence']}, "
-        f"env step {summary['steps_to_convergence']}, "
-        f"confirmed mean {summary['confirm_mean']}, "
-        f"wall {summary['wall_time_s']:.0f}s\nrun folder: {summary['run_dir']}"
-    )
+    print(summary_line(train(cfg, make_agent, action="discrete")))
 
 
 if __name__ == "__main__":

@@ -4,13 +4,10 @@ import torch
 from chapter_trl.config import load_config
 
 
-@pytest.fixture
-def dqn_cfg(tmp_path):
-    """The DQN recipe's config with test-friendly logging; call with extra overrides."""
-
+def _recipe_cfg(name, tmp_path):
     def make(*overrides):
         return load_config(
-            "dqn",
+            name,
             [
                 f"run_dir={tmp_path / 'run'}",
                 "logger.wandb.mode=disabled",
@@ -20,6 +17,18 @@ def dqn_cfg(tmp_path):
         )
 
     return make
+
+
+@pytest.fixture
+def dqn_cfg(tmp_path):
+    """The DQN recipe's config with test-friendly logging; call with extra overrides."""
+    return _recipe_cfg("dqn", tmp_path)
+
+
+@pytest.fixture
+def ddpg_cfg(tmp_path):
+    """The DDPG/TD3 recipe's config with test-friendly logging."""
+    return _recipe_cfg("ddpg", tmp_path)
 
 
 @pytest.fixture(autouse=True)

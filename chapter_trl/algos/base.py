@@ -18,6 +18,10 @@ def policy_in_keys(env) -> list[str]:
     return ["observation", "desired_goal"] if "desired_goal" in keys else ["observation"]
 
 
+def policy_in_dim(env) -> int:
+    return sum(env.observation_spec[k].shape[-1] for k in policy_in_keys(env))
+
+
 class ConcatMLP(MLP):
     """TorchRL's MLP (which joins several inputs on the last dim), reading them as floats:
     BitFlip states are stored as int8."""

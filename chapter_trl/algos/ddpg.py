@@ -14,7 +14,7 @@ from torchrl.modules import (
 )
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss
 
-from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_keys
+from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_dim, policy_in_keys
 
 ALGOS = ("ddpg", "td3")
 NOISES = ("gaussian", "ou")
@@ -25,7 +25,7 @@ def make_actor(cfg, env: EnvBase) -> TensorDictSequential:
     in_keys = policy_in_keys(env)
     spec = env.action_spec
     mlp = ConcatMLP(
-        in_features=sum(env.observation_spec[k].shape[-1] for k in in_keys),
+        in_features=policy_in_dim(env),
         out_features=spec.shape[-1],
         num_cells=list(cfg.network.hidden),
         activation_class=torch.nn.ReLU,
@@ -39,8 +39,7 @@ def make_actor(cfg, env: EnvBase) -> TensorDictSequential:
 def make_critic(cfg, env: EnvBase) -> ValueOperator:
     in_keys = [*policy_in_keys(env), "action"]
     mlp = ConcatMLP(
-        in_features=sum(env.full_spec[k].shape[-1] for k in in_keys if k != "action")
-        + env.action_spec.shape[-1],
+        in_features=policy_in_dim(env) + env.action_spec.shape[-1],
         out_features=1,
         num_cells=list(cfg.network.hidden),
         activation_class=torch.nn.ReLU,

@@ -8,7 +8,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_keys
+from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_dim, policy_in_keys
 
 
 def make_model(cfg, env: EnvBase) -> QValueActor:
@@ -17,7 +17,7 @@ def make_model(cfg, env: EnvBase) -> QValueActor:
     action_spec = env.action_spec
     in_keys = policy_in_keys(env)
     mlp = ConcatMLP(
-        in_features=sum(env.observation_spec[k].shape[-1] for k in in_keys),
+        in_features=policy_in_dim(env),
         out_features=action_spec.space.n,
         num_cells=list(cfg.network.hidden),
         activation_class=torch.nn.ReLU,

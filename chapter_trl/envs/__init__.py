@@ -3,7 +3,14 @@
 from __future__ import annotations
 
 import gymnasium as gym
-from torchrl.envs import Compose, GymWrapper, RewardSum, StepCounter, TransformedEnv
+from torchrl.envs import (
+    Compose,
+    GymWrapper,
+    InitTracker,
+    RewardSum,
+    StepCounter,
+    TransformedEnv,
+)
 
 
 def make_gym_env(task) -> gym.Env:
@@ -21,6 +28,7 @@ def make_env(task, seed: int, device: str = "cpu") -> TransformedEnv:
     Goal tasks' dict observations become ``observation``, ``achieved_goal``, ``desired_goal``.
     """
     base = GymWrapper(make_gym_env(task), categorical_action_encoding=True, device=device)
-    env = TransformedEnv(base, Compose(StepCounter(), RewardSum()))
+    # InitTracker: Ornstein-Uhlenbeck noise resets at episode starts
+    env = TransformedEnv(base, Compose(StepCounter(), RewardSum(), InitTracker()))
     env.set_seed(seed)
     return env

@@ -1,0 +1,121 @@
+"""DDPG / TD3 on the shared loop: action bounds, eval without noise, delayed actor, learning."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from chapter_trl.algos import ddpg
+from chapter_trl.envs import make_env
+from chapter_trl.loop import train
+from chapter_trl.tasks import get_task
+
+
+def _agent(cfg):
+    env = make_env(get_task(cfg.task), seed=0)
+    return ddpg.make_agent(cfg, env), env
+
+
+def test_actions_cover_the_tasks_bounds(ddpg_cfg):
+    agent, env = _agent(ddpg_cfg())
+    obs = TensorDict(observation=torch.randn(512, 3) * 50, batch_size=[512])
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        a = agent.greedy(obs)["action"]
+    assert a.min() >= -2.0 and a.max() <= 2.0  # Pendulum: [-2, 2], not tanh's [-1, 1]
+    assert a.abs().max() > 1.5
+
+
+@pytest.mark.parametrize("noise", ["gaussian", "ou"])
+def test_exploration_noise_only_when_exploring(ddpg_cfg, noise):
+    agent, env = _agent(ddpg_cfg(f"exploration.noise={noise}", "exploration.sigma_init=0.5"))
+    td = env.reset()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        greedy = agent.greedy(td.clone())["action"]
+        also_greedy = agent.policy(td.clone())["action"]
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        noisy = agent.policy(td.clone())["action"]
+    assert torch.equal(greedy, also_greedy)
+    assert not torch.equal(greedy, noisy)
+
+
+def _batch(env, n=64):
+    torch.manual_seed(0)
+    return env.rollout(n, break_when_any_done=False)
+
+
+def test_td3_updates_the_actor_every_policy_delay_updates(ddpg_cfg):
+    agent, env = _agent(ddpg_cfg("algo=td3", "td3.policy_delay=3", "network.hidden=[32,32]"))
+    batch = _batch(env)
+    actor = agent.loss.actor_network_params
+    critic = agent.loss.qvalue_network_params
+    changed = []
+    for _ in range(6):
+        a0 = actor.clone()
+        c0 = critic.clone()
+        agent.update(batch.clone())
+        changed.append(
+            (
+                not all(
+                    torch.equal(x, y)
+                    for x, y in zip(a0.values(True, True), actor.values(True, True))
+                ),
+                not all(
+                    torch.equal(x, y)
+                    for x, y in zip(c0.values(True, True), critic.values(True, True))
+                ),
+            )
+        )
+    assert [a for a, _ in changed] == [True, False, False, True, False, False]
+    assert all(c for _, c in changed)
+
+
+def test_ddpg_priorities_are_absolute_td_errors(ddpg_cfg):
+    agent, env = _agent(ddpg_cfg("network.hidden=[32,32]"))
+    batch = _batch(env, 16)
+    loss, td_abs = agent.update(batch)
+    squared = batch["td_error"].reshape(-1)
+    torch.testing.assert_close(td_abs**2, squared)
+    assert (td_abs >= 0).all()
+
+
+@pytest.mark.parametrize(
+    "overrides,named",
+    [
+        (["task=CartPole-v1"], "task='CartPole-v1'"),
+        (["algo=sac"], "algo='sac'"),
+        (["exploration.noise=pink"], "exploration.noise='pink'"),
+        (["target.tau=1.5"], "target.tau=1.5"),
+        (["target.tau=0"], "target.tau=0"),
+    ],
+)
+def test_bad_ddpg_config_fails_before_training(ddpg_cfg, tmp_path, overrides, named):
+    with pytest.raises(ValueError, match=named.replace(".", r"\.")):
+        train(ddpg_cfg(*overrides), ddpg.make_agent, action="continuous")
+    assert not (tmp_path / "run").exists()
+
+
+def test_dqn_refuses_a_continuous_task(dqn_cfg):
+    from chapter_trl.algos.dqn import make_agent
+
+    with pytest.raises(ValueError, match="task='Pendulum-v1'.*discrete"):
+        train(dqn_cfg("task=Pendulum-v1"), make_agent, action="discrete")
+
+
+@pytest.mark.parametrize("strategy", ["c", "p", "cp"])
+def test_ddpg_trains_with_replay_strategies(ddpg_cfg, strategy):
+    cfg = ddpg_cfg(
+        f"replay.strategy={strategy}",
+        "total_frames=1200",
+        "collector.init_random_frames=800",
+        "network.hidden=[64,64]",
+        "eval.every_episodes=100",
+    )
+    summary = train(cfg, ddpg.make_agent, action="continuous")
+    assert summary["frames"] == 1200 and summary["updates"] == 400
+
+
+@pytest.mark.slow
+def test_ddpg_solves_pendulum_within_25k_frames(ddpg_cfg):
+    summary = train(ddpg_cfg("total_frames=25000", "seed=1"), ddpg.make_agent, action="continuous")
+    assert summary["best_eval_mean"] >= -200
+    assert summary["converged"] and summary["frames"] <= 25008
