@@ -185,7 +185,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         if convergence.best_eval_mean == -math.inf
         else convergence.best_eval_mean,
         "last_eval": {k.removeprefix("eval/"): float(v) for k, v in last_metrics.items()},
-        "success_rate": float(last_metrics["eval/success_rate"]) if task.goal else None,
+        "success_rate": _float_or_none(last_metrics.get("eval/success_rate")),
         "frames": frames,
         "episodes": episodes,
         "updates": agent.n_updates,
@@ -196,3 +196,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     log.plot(f"{cfg.task} {cfg.replay.strategy} seed {cfg.seed}", task.threshold)
     log.close()
     return summary
+
+
+def _float_or_none(value) -> float | None:
+    return None if value is None else float(value)

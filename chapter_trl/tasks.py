@@ -13,9 +13,13 @@ from functools import partial
 
 from chapter_trl.envs.goals import (
     GoalFunctions,
+    MountainCarContinuousGoal,
     MountainCarGoal,
+    PendulumGoal,
     make_bitflip,
+    make_mountaincar_continuous_goal,
     make_mountaincar_goal,
+    make_pendulum_goal,
 )
 
 
@@ -66,6 +70,24 @@ TASKS: dict[str, Task] = {
             factory=make_mountaincar_goal,
             goal_functions=MountainCarGoal.goals,
             note="goal = car position; eval goal 0.55 +- 0.05 is the flag condition x >= 0.5",
+        ),
+        Task(
+            "MountainCarContinuous-v0-goal",
+            None,
+            "continuous",
+            90.0,
+            factory=make_mountaincar_continuous_goal,
+            goal_functions=MountainCarContinuousGoal.goals,
+            note="goal = car position; eval goal 0.525 +- 0.075 is the flag condition x >= 0.45",
+        ),
+        Task(
+            "Pendulum-v1-goal",
+            None,
+            "continuous",
+            -200.0,
+            factory=make_pendulum_goal,
+            goal_functions=PendulumGoal.goals,
+            note="goal = target angle; with the eval goal 0 the reward is Pendulum's own",
         ),
     ]
 }

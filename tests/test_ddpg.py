@@ -119,3 +119,17 @@ def test_ddpg_solves_pendulum_within_25k_frames(ddpg_cfg):
     summary = train(ddpg_cfg("total_frames=25000", "seed=1"), ddpg.make_agent, action="continuous")
     assert summary["best_eval_mean"] >= -200
     assert summary["converged"] and summary["frames"] <= 25008
+
+
+@pytest.mark.parametrize("strategy", ["h", "ch", "ph", "chp"])
+def test_ddpg_trains_with_her_on_a_goal_task(ddpg_cfg, strategy):
+    cfg = ddpg_cfg(
+        "task=Pendulum-v1-goal",
+        f"replay.strategy={strategy}",
+        "total_frames=1200",
+        "collector.init_random_frames=800",
+        "network.hidden=[64,64]",
+        "eval.every_episodes=100",
+    )
+    summary = train(cfg, ddpg.make_agent, action="continuous")
+    assert summary["frames"] == 1200 and summary["updates"] == 400

@@ -9,8 +9,15 @@ from chapter_trl.envs import make_env
 from chapter_trl.loop import train
 from chapter_trl.tasks import get_task
 
+GOAL_TASKS = [
+    "BitFlip-6",
+    "MountainCar-v0-goal",
+    "MountainCarContinuous-v0-goal",
+    "Pendulum-v1-goal",
+]
 
-@pytest.mark.parametrize("name", ["BitFlip-6", "MountainCar-v0-goal"])
+
+@pytest.mark.parametrize("name", GOAL_TASKS)
 def test_goal_functions_reproduce_the_envs_reward_and_termination(name):
     task = get_task(name)
     env = make_env(task, seed=0)
@@ -20,7 +27,7 @@ def test_goal_functions_reproduce_the_envs_reward_and_termination(name):
     fns = task.goal_functions
     reward = fns.compute_reward(nxt["achieved_goal"], nxt["desired_goal"], rollout)
     terminated = fns.compute_terminated(nxt["achieved_goal"], nxt["desired_goal"], rollout)
-    torch.testing.assert_close(reward.float(), nxt["reward"])
+    torch.testing.assert_close(reward.float(), nxt["reward"], rtol=1e-5, atol=1e-4)
     assert torch.equal(terminated, nxt["terminated"])
     if name.startswith("BitFlip"):
         assert nxt["terminated"].any(), "random play on 6 bits should reach some goals"
@@ -48,6 +55,37 @@ def test_mountaincar_goal_matches_the_original_task_at_the_eval_goal():
             if term or trunc:
                 break
         assert term, "the scripted policy reaches the flag"
+
+
+@pytest.mark.parametrize(
+    "name,original",
+    [
+        ("Pendulum-v1-goal", "Pendulum-v1"),
+        ("MountainCarContinuous-v0-goal", "MountainCarContinuous-v0"),
+    ],
+)
+def test_continuous_goal_tasks_give_the_original_reward_at_the_eval_goal(name, original):
+    import gymnasium as gym
+
+    from chapter_trl.envs import make_gym_env
+
+    goal_env, plain = make_gym_env(get_task(name)), gym.make(original)
+    rng = np.random.default_rng(0)
+    for episode in range(2):
+        _, _ = goal_env.reset(seed=episode)
+        plain_obs, _ = plain.reset(seed=episode)
+        for _ in range(1000):
+            if original.startswith("Pendulum"):
+                a = rng.uniform(-2, 2, (1,)).astype(np.float32)
+            else:  # push in phase with the velocity: reaches the flag
+                a = np.array([1.0 if plain_obs[1] >= 0 else -1.0], dtype=np.float32)
+            obs, r, term, trunc, info = goal_env.step(a)
+            plain_obs, pr, pterm, ptrunc, _ = plain.step(a)
+            np.testing.assert_array_equal(obs["observation"], plain_obs)
+            assert r == pytest.approx(pr, abs=1e-4)
+            assert (term, trunc) == (pterm, ptrunc)
+            if term or trunc:
+                break
 
 
 def test_her_on_a_task_without_goals_is_refused(dqn_cfg, tmp_path):

@@ -32,11 +32,15 @@ class GoalFunctions:
         )
 
 
-def _one(fn, achieved, desired) -> float:
-    """Call a batched goal function on one transition of numpy arrays."""
-    a = torch.as_tensor(np.asarray(achieved, dtype=np.float32))[None]
-    d = torch.as_tensor(np.asarray(desired, dtype=np.float32))[None]
-    return fn(a, d).reshape(-1)[0].item()
+def _one(fn, achieved, desired, **td) -> float:
+    """Call a batched goal function on one transition of numpy arrays; ``td`` holds the other
+    fields a reward may need (pre-step observation, action), as in a stored transition."""
+
+    def batch(x):
+        return torch.as_tensor(np.asarray(x, dtype=np.float32))[None]
+
+    fields = {k: batch(v) for k, v in td.items()}
+    return fn(batch(achieved), batch(desired), fields).reshape(-1)[0].item()
 
 
 # --- BitFlip (Andrychowicz et al., 2017, section 3.1) -------------------------------------------
@@ -138,6 +142,106 @@ class MountainCarGoal(gym.Wrapper):
         success = bool(_one(self.goals.compute_terminated, obs[:1], self.goal))
         reward = _one(self.goals.compute_reward, obs[:1], self.goal)
         return self._obs(obs), reward, success, truncated, {**info, "is_success": success}
+
+
+class MountainCarContinuousGoals(PositionGoals):
+    """The original reward, -0.1 a^2 per step plus 100 on success, with success = the goal."""
+
+    def __init__(self, tol: float):
+        super().__init__(tol, step_reward=0.0)
+
+    def compute_reward(self, achieved_goal, desired_goal, td=None):
+        action = td["action"].reshape(achieved_goal.shape[:-1] + (-1,))[..., :1].clamp(-1, 1)
+        reached = self.compute_terminated(achieved_goal, desired_goal)
+        return 100.0 * reached.float() - 0.1 * action**2
+
+
+class MountainCarContinuousGoal(MountainCarGoal):
+    """MountainCarContinuous with goal = a car position. The evaluation goal 0.525 +- 0.075 makes
+    success "0.45 <= x <= 0.6", the original flag condition; reward: the original one."""
+
+    EVAL_GOAL = 0.525
+    goals = MountainCarContinuousGoals(tol=0.075)
+
+    def step(self, action):
+        obs, _, _, truncated, info = self.env.step(action)
+        success = bool(_one(self.goals.compute_terminated, obs[:1], self.goal))
+        reward = _one(self.goals.compute_reward, obs[:1], self.goal, action=action)
+        return self._obs(obs), reward, success, truncated, {**info, "is_success": success}
+
+
+def angle_normalize(x):
+    return (x + torch.pi) % (2 * torch.pi) - torch.pi
+
+
+class PendulumGoals(GoalFunctions):
+    """reward = -(angle_diff^2 + 0.1 thetadot^2 + 0.001 u^2) on the pre-step state, as Pendulum
+    computes it, with the angle measured to the goal; never terminates. Success (reported, not
+    used for termination): the post-step angle within ``tol`` of the goal."""
+
+    def __init__(self, tol: float = 0.1):
+        self.tol = tol
+
+    def compute_reward(self, achieved_goal, desired_goal, td=None):
+        theta = td["achieved_goal"].reshape(desired_goal.shape)  # pre-step angle
+        thetadot = td["observation"].reshape(*desired_goal.shape[:-1], -1)[..., 2:3]
+        u = td["action"].reshape(desired_goal.shape).clamp(-2, 2)
+        diff = angle_normalize(theta - desired_goal)
+        return -(diff**2 + 0.1 * thetadot**2 + 0.001 * u**2)
+
+    def compute_terminated(self, achieved_goal, desired_goal, td=None):
+        return torch.zeros(achieved_goal.shape[:-1] + (1,), dtype=torch.bool)
+
+    def is_success(self, achieved_goal, desired_goal, td=None):
+        return angle_normalize(achieved_goal - desired_goal).abs() <= self.tol
+
+
+class PendulumGoal(gym.Wrapper):
+    """Pendulum with goal = a target angle (radians); achieved goal = the pole's angle. With the
+    evaluation goal 0 (upright) the reward is the original one."""
+
+    EVAL_GOAL = 0.0
+    goals = PendulumGoals()
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        angle = spaces.Box(-np.pi, np.pi, (1,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": env.observation_space, "achieved_goal": angle, "desired_goal": angle}
+        )
+        self.goal = np.array([self.EVAL_GOAL], dtype=np.float32)
+
+    def _obs(self, obs):
+        angle = np.array([np.arctan2(obs[1], obs[0])], dtype=np.float32)
+        return {"observation": obs, "achieved_goal": angle, "desired_goal": self.goal}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._last = self._obs(obs)
+        return self._last, {**info, "is_success": False}
+
+    def step(self, action):
+        before = self._last
+        obs, _, terminated, truncated, info = self.env.step(action)
+        self._last = self._obs(obs)
+        reward = _one(
+            self.goals.compute_reward,
+            self._last["achieved_goal"],
+            self.goal,
+            achieved_goal=before["achieved_goal"],
+            observation=before["observation"],
+            action=action,
+        )
+        success = bool(_one(self.goals.is_success, self._last["achieved_goal"], self.goal))
+        return self._last, reward, terminated, truncated, {**info, "is_success": success}
+
+
+def make_mountaincar_continuous_goal(**kwargs) -> gym.Env:
+    return MountainCarContinuousGoal(gym.make("MountainCarContinuous-v0", **kwargs))
+
+
+def make_pendulum_goal(**kwargs) -> gym.Env:
+    return PendulumGoal(gym.make("Pendulum-v1", **kwargs))
 
 
 def make_mountaincar_goal(**kwargs) -> gym.Env:
