@@ -13,10 +13,12 @@ from functools import partial
 
 from chapter_trl.envs.goals import (
     GoalFunctions,
+    LunarLanderGoals,
     MountainCarContinuousGoal,
     MountainCarGoal,
     PendulumGoal,
     make_bitflip,
+    make_lunarlander_goal,
     make_mountaincar_continuous_goal,
     make_mountaincar_goal,
     make_pendulum_goal,
@@ -79,6 +81,25 @@ TASKS: dict[str, Task] = {
             factory=make_mountaincar_continuous_goal,
             goal_functions=MountainCarContinuousGoal.goals,
             note="goal = car position; eval goal 0.525 +- 0.075 is the flag condition x >= 0.45",
+        ),
+        Task(
+            "LunarLander-v3-goal",
+            None,
+            "discrete",
+            200.0,
+            factory=make_lunarlander_goal,
+            goal_functions=LunarLanderGoals(continuous=False),
+            note="goal = landing point (x, y); with the eval goal (0, 0) the reward is the env's",
+        ),
+        Task(
+            "LunarLanderContinuous-v3-goal",
+            None,
+            "continuous",
+            200.0,
+            gym_kwargs=(("continuous", True),),
+            factory=make_lunarlander_goal,
+            goal_functions=LunarLanderGoals(continuous=True),
+            note="goal = landing point (x, y); with the eval goal (0, 0) the reward is the env's",
         ),
         Task(
             "Pendulum-v1-goal",

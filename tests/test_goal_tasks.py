@@ -57,28 +57,33 @@ def test_mountaincar_goal_matches_the_original_task_at_the_eval_goal():
         assert term, "the scripted policy reaches the flag"
 
 
-@pytest.mark.parametrize(
-    "name,original",
-    [
-        ("Pendulum-v1-goal", "Pendulum-v1"),
-        ("MountainCarContinuous-v0-goal", "MountainCarContinuous-v0"),
-    ],
-)
-def test_continuous_goal_tasks_give_the_original_reward_at_the_eval_goal(name, original):
+ORIGINALS = [
+    ("Pendulum-v1-goal", "Pendulum-v1", {}),
+    ("MountainCarContinuous-v0-goal", "MountainCarContinuous-v0", {}),
+    ("LunarLander-v3-goal", "LunarLander-v3", {}),
+    ("LunarLanderContinuous-v3-goal", "LunarLander-v3", {"continuous": True}),
+]
+
+
+@pytest.mark.parametrize("name,original,kwargs", ORIGINALS, ids=[o[0] for o in ORIGINALS])
+def test_goal_tasks_give_the_original_reward_at_the_eval_goal(name, original, kwargs):
     import gymnasium as gym
 
     from chapter_trl.envs import make_gym_env
 
-    goal_env, plain = make_gym_env(get_task(name)), gym.make(original)
+    goal_env, plain = make_gym_env(get_task(name)), gym.make(original, **kwargs)
     rng = np.random.default_rng(0)
-    for episode in range(2):
+    space = plain.action_space
+    for episode in range(3):
         _, _ = goal_env.reset(seed=episode)
         plain_obs, _ = plain.reset(seed=episode)
         for _ in range(1000):
-            if original.startswith("Pendulum"):
-                a = rng.uniform(-2, 2, (1,)).astype(np.float32)
-            else:  # push in phase with the velocity: reaches the flag
+            if original.startswith("MountainCar"):  # push in phase with the velocity
                 a = np.array([1.0 if plain_obs[1] >= 0 else -1.0], dtype=np.float32)
+            elif isinstance(space, gym.spaces.Discrete):
+                a = int(rng.integers(space.n))
+            else:
+                a = rng.uniform(space.low, space.high).astype(np.float32)
             obs, r, term, trunc, info = goal_env.step(a)
             plain_obs, pr, pterm, ptrunc, _ = plain.step(a)
             np.testing.assert_array_equal(obs["observation"], plain_obs)

@@ -32,15 +32,21 @@ class GoalFunctions:
         )
 
 
-def _one(fn, achieved, desired, **td) -> float:
-    """Call a batched goal function on one transition of numpy arrays; ``td`` holds the other
-    fields a reward may need (pre-step observation, action), as in a stored transition."""
+def _one(fn, achieved, desired, td: dict | None = None, **fields) -> float:
+    """Call a batched goal function on one transition of numpy arrays; ``td``/``fields`` hold the
+    other entries a reward may need (pre-step observation, action), keyed as in a stored
+    transition (nested keys as tuples)."""
+    td = {**(td or {}), **fields}
 
     def batch(x):
-        return torch.as_tensor(np.asarray(x, dtype=np.float32))[None]
+        x = np.asarray(x)
+        return torch.as_tensor(x if x.dtype == bool else x.astype(np.float32))[None]
 
-    fields = {k: batch(v) for k, v in td.items()}
-    return fn(batch(achieved), batch(desired), fields).reshape(-1)[0].item()
+    return (
+        fn(batch(achieved), batch(desired), {k: batch(v) for k, v in td.items()})
+        .reshape(-1)[0]
+        .item()
+    )
 
 
 # --- BitFlip (Andrychowicz et al., 2017, section 3.1) -------------------------------------------
@@ -234,6 +240,104 @@ class PendulumGoal(gym.Wrapper):
         )
         success = bool(_one(self.goals.is_success, self._last["achieved_goal"], self.goal))
         return self._last, reward, terminated, truncated, {**info, "is_success": success}
+
+
+class LunarLanderGoals(GoalFunctions):
+    """LunarLander's shaped reward with its distance term measured to the goal (x, y):
+
+        shaping(s) = -100 |pos - goal| - 100 |v| - 100 |angle| + 10 leg1 + 10 leg2
+        reward = shaping(s') - shaping(s) - 0.3 main_power - 0.03 side_power
+
+    and, on a terminal step (crash, off screen, at rest), the env's own -100 / +100, which does
+    not depend on the goal: read back from the stored transition. Termination is the env's.
+    Everything comes from stored pre-/post-step observations and the action.
+    """
+
+    def __init__(self, continuous: bool):
+        self.continuous = continuous
+
+    @staticmethod
+    def shaping(obs, goal):
+        pos, vel, angle, legs = obs[..., 0:2], obs[..., 2:4], obs[..., 4:5], obs[..., 6:8]
+        return (
+            -100 * (pos - goal).norm(dim=-1, keepdim=True)
+            - 100 * vel.norm(dim=-1, keepdim=True)
+            - 100 * angle.abs()
+            + 10 * legs.sum(-1, keepdim=True)
+        )
+
+    def fuel(self, action):
+        if self.continuous:
+            main, side = action[..., 0:1], action[..., 1:2]
+            m_power = torch.where(main > 0, (main.clamp(0, 1) + 1) * 0.5, torch.zeros_like(main))
+            s_power = torch.where(
+                side.abs() > 0.5, side.abs().clamp(0.5, 1), torch.zeros_like(side)
+            )
+        else:
+            a = action.reshape(*action.shape[: action.ndim - (action.ndim > 1)], 1)
+            m_power = (a == 2).float()
+            s_power = ((a == 1) | (a == 3)).float()
+        return 0.30 * m_power + 0.03 * s_power
+
+    def compute_reward(self, achieved_goal, desired_goal, td=None):
+        goal = desired_goal.float()
+        shaped = self.shaping(td["next", "observation"], goal) - self.shaping(
+            td["observation"], goal
+        )
+        shaped = shaped - self.fuel(td["action"]).reshape(shaped.shape)
+        terminal = td["next", "terminated"].reshape(shaped.shape)
+        return torch.where(terminal, td["next", "reward"].reshape(shaped.shape), shaped)
+
+    def compute_terminated(self, achieved_goal, desired_goal, td=None):
+        return td["next", "terminated"].reshape(achieved_goal.shape[:-1] + (1,))
+
+    def is_success(self, achieved_goal, desired_goal, td=None):
+        """Landed near the goal: within 0.2 (a pad's half-width) of it."""
+        return (achieved_goal - desired_goal).norm(dim=-1, keepdim=True) <= 0.2
+
+
+class LunarLanderGoal(gym.Wrapper):
+    """LunarLander (discrete or continuous) with goal = a landing point (x, y); achieved goal =
+    the lander's position. With the evaluation goal (0, 0), the pad, the reward is the env's own
+    (to float32 rounding of the observations, ~1e-5)."""
+
+    EVAL_GOAL = (0.0, 0.0)
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.goals = LunarLanderGoals(continuous=env.unwrapped.continuous)
+        box = env.observation_space
+        pos = spaces.Box(box.low[:2], box.high[:2], dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {"observation": box, "achieved_goal": pos, "desired_goal": pos}
+        )
+        self.goal = np.array(self.EVAL_GOAL, dtype=np.float32)
+
+    def _obs(self, obs):
+        return {"observation": obs, "achieved_goal": obs[:2].copy(), "desired_goal": self.goal}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._prev = obs
+        return self._obs(obs), {**info, "is_success": False}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        fields = {
+            "observation": self._prev,
+            "action": np.asarray(action, dtype=np.float32),
+            ("next", "observation"): obs,
+            ("next", "terminated"): np.array([terminated]),
+            ("next", "reward"): np.array([reward]),
+        }
+        self._prev = obs
+        reward = _one(self.goals.compute_reward, obs[:2], self.goal, fields)
+        success = terminated and bool(_one(self.goals.is_success, obs[:2], self.goal))
+        return self._obs(obs), reward, terminated, truncated, {**info, "is_success": success}
+
+
+def make_lunarlander_goal(**kwargs) -> gym.Env:
+    return LunarLanderGoal(gym.make("LunarLander-v3", **kwargs))
 
 
 def make_mountaincar_continuous_goal(**kwargs) -> gym.Env:

@@ -93,22 +93,25 @@ class CombinedSampler(Sampler):
         self.base = base
         self.n_latest = n_latest
         self._latest = torch.zeros(0, dtype=torch.long)
+        self._ones = torch.ones(n_latest)  # importance weight of the forced items
 
     # --- what CER adds -------------------------------------------------------------------------
     def sample(self, storage: Storage, batch_size: int):
-        n_forced = min(self.n_latest, len(self._latest), batch_size)
-        index, info = self.base.sample(storage, batch_size - n_forced)
-        forced = self._latest[-n_forced:] if n_forced else self._latest[:0]
-        index = torch.cat([torch.as_tensor(index).reshape(-1), forced.to(index.device)])
-        if "priority_weight" in info:
-            w = torch.as_tensor(info["priority_weight"])
-            info["priority_weight"] = torch.cat([w, torch.ones(n_forced, dtype=w.dtype)])
+        forced = self._latest[-self.n_latest :]
+        index, info = self.base.sample(storage, batch_size - forced.numel())
+        index = torch.cat([index.reshape(-1), forced])
+        weight = info.get("priority_weight")
+        if weight is not None:
+            info["priority_weight"] = torch.cat([weight, self._ones[: forced.numel()]])
         return index, info
 
     def extend(self, index: torch.Tensor) -> None:
         self.base.extend(index)
         index = torch.as_tensor(index).reshape(-1)
-        self._latest = torch.cat([self._latest, index])[-self.n_latest :].clone()
+        if index.numel() >= self.n_latest:
+            self._latest = index[-self.n_latest :].clone()
+        else:
+            self._latest = torch.cat([self._latest, index])[-self.n_latest :]
 
     def add(self, index: int) -> None:
         self.base.add(index)

@@ -1,0 +1,125 @@
+"""The HER paper's Figure 1 on chapter_trl: success rate of DQN and DQN+HER on BitFlip-n.
+
+Each (n, strategy, seed) is one `recipes/dqn.py` run with a fixed frame budget per n
+(``--frames-per-bit`` x n); a run stops early once success >= 0.9 is confirmed over 100 episodes.
+Results append to a JSON-lines file, one line per run, and runs already there are skipped, so
+the same command resumes an interrupted sweep or extends it with more n or seeds.
+
+    python benchmarks/bitflip.py                                # n = 10..50, 3 seeds
+    python benchmarks/bitflip.py --ns 10 20 --seeds 0 1 2       # a part of it
+
+The last line of output is one JSON object with the table's figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+import torch
+
+from chapter_trl.algos.dqn import make_agent
+from chapter_trl.config import load_config
+from chapter_trl.loop import train
+
+STRATEGIES = {"DQN": "baseline", "DQN+HER": "h"}
+
+
+def run(n: int, strategy: str, seed: int, frames: int, run_root: Path) -> dict:
+    cfg = load_config(
+        "dqn",
+        [
+            f"task=BitFlip-{n}",
+            f"replay.strategy={strategy}",
+            f"seed={seed}",
+            f"total_frames={frames}",
+            f"run_dir={run_root / f'bitflip{n}-{strategy}-s{seed}'}",
+            "loss.gamma=0.98",
+            "replay.batch_size=256",
+            "replay.capacity=1000000",
+            f"exploration.annealing_frames={max(1, frames // 10)}",
+            "exploration.eps_end=0.02",
+            "target.hard_every=500",
+            "optim.lr=1e-3",
+            "eval.every_episodes=50",
+            "logger.wandb.mode=disabled",
+            "logger.progress=false",
+        ],
+    )
+    s = train(cfg, make_agent, action="discrete")
+    success = s["confirm_mean"] if s["converged"] else (s["success_rate"] or 0.0)
+    return {
+        "n": n,
+        "strategy": strategy,
+        "seed": seed,
+        "budget_frames": frames,
+        "frames": s["frames"],
+        "converged": s["converged"],
+        "frames_to_0.9": s["steps_to_convergence"],
+        "success": success,
+        "wall_time_s": s["wall_time_s"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--ns", type=int, nargs="+", default=[10, 20, 30, 40, 50])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--frames-per-bit", type=int, default=2500)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bitflip.jsonl"))
+    parser.add_argument("--runs", type=Path, default=Path("runs/bitflip"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    done = []
+    if args.out.exists():
+        done = [json.loads(line) for line in args.out.read_text().splitlines()]
+    have = {(r["n"], r["strategy"], r["seed"], r["budget_frames"]) for r in done}
+    for n in args.ns:
+        for name, strategy in STRATEGIES.items():
+            for seed in args.seeds:
+                frames = args.frames_per_bit * n
+                if (n, strategy, seed, frames) in have:
+                    continue
+                result = run(n, strategy, seed, frames, args.runs)
+                done.append(result)
+                with open(args.out, "a") as f:  # one line per finished run
+                    f.write(json.dumps(result) + "\n")
+                print(
+                    f"BitFlip-{n} {name} seed {seed}: success {result['success']:.2f}, "
+                    f"frames {result['frames']}/{frames}",
+                    flush=True,
+                )
+
+    table = {}
+    print(f"\nsuccess rate (mean over seeds, min-max), budget {args.frames_per_bit} frames per bit")
+    print(f"{'n':>4} {'frames':>8}" + "".join(f"{name:>26}" for name in STRATEGIES))
+    for n in args.ns:
+        frames = args.frames_per_bit * n
+        row = {}
+        for name, strategy in STRATEGIES.items():
+            key = (n, strategy, frames)
+            rs = [
+                r["success"]
+                for r in done
+                if (r["n"], r["strategy"], r["budget_frames"]) == key and r["seed"] in args.seeds
+            ]
+            row[name] = {
+                "mean": statistics.mean(rs),
+                "min": min(rs),
+                "max": max(rs),
+                "runs": len(rs),
+            }
+        table[n] = row
+        cells = [
+            f"{c['mean']:.2f} ({c['min']:.2f}-{c['max']:.2f}) x{c['runs']}" for c in row.values()
+        ]
+        print(f"{n:>4} {frames:>8}" + "".join(f"{c:>26}" for c in cells))
+    print(json.dumps({"frames_per_bit": args.frames_per_bit, "success": table}))
+
+
+if __name__ == "__main__":
+    main()
