@@ -71,6 +71,12 @@ class Evaluator:
             successes.extend(success.tolist())
         return EvalResult(np.asarray(returns), np.asarray(successes), self.task.goal)
 
+    def state_dict(self) -> dict:
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.rng.bit_generator.state = state["rng"]
+
     def _act(self, obs: list) -> np.ndarray:
         if isinstance(obs[0], dict):  # goal task: observation, achieved_goal, desired_goal
             fields = {k: np.stack([o[k] for o in obs]) for k in obs[0]}

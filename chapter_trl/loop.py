@@ -8,10 +8,11 @@ neither appears as a branch here.
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
 from collections.abc import Callable
-from datetime import datetime
-from pathlib import Path
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -20,22 +21,14 @@ from torchrl.collectors import Collector
 from tqdm import tqdm
 
 from chapter_trl.algos.base import Agent
+from chapter_trl.checkpoint import env_state, read_checkpoint, restore_env, write_checkpoint
 from chapter_trl.config import to_yaml, validate
 from chapter_trl.envs import make_env
 from chapter_trl.evaluation import Convergence, Evaluator
 from chapter_trl.replay import make_replay_buffer, parse_strategy
+from chapter_trl.rundir import resolve_run_dir
 from chapter_trl.runlog import RunLogger, atomic_write_text
 from chapter_trl.tasks import GOAL_TASK_EXAMPLES, get_task
-
-
-def make_run_dir(cfg: DictConfig) -> Path:
-    if cfg.run_dir:
-        path = Path(cfg.run_dir)
-    else:
-        stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")
-        path = Path("runs") / f"{cfg.task}-{cfg.replay.strategy}-s{cfg.seed}-{stamp}"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 def expected_updates(cfg: DictConfig) -> int:
@@ -85,13 +78,29 @@ def evaluate(evaluator, convergence, log, cfg, episodes: int, frames: int):
     return result.score(metric), result.metrics()
 
 
+@dataclass
+class Progress:
+    """The loop's own counters; with the components' states, what a checkpoint holds."""
+
+    frames: int = 0
+    episodes: int = 0
+    update_credit: float = 0.0
+    next_eval: int = 0
+    last_eval: float = float("nan")
+    last_metrics: dict = field(default_factory=dict)
+    next_checkpoint: int = 0
+    wall_time_s: float = 0.0  # training time before this process, when resumed
+
+
 def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], action: str) -> dict:
     """Train until ``total_frames`` (or convergence, if ``stop_on_convergence``); returns the
-    summary also written to ``<run_dir>/summary.json``."""
+    summary also written to ``<run_dir>/summary.json``. ``resume`` continues a checkpointed run."""
     # Everything that can reject the config runs before the first env step.
     validate(cfg, action)
     task = get_task(cfg.task)
     rb = build_replay_buffer(cfg, task)
+    run_dir, resuming = resolve_run_dir(cfg)
+    saved, saved_dir = read_checkpoint(run_dir) if resuming else (None, None)
     torch.set_num_threads(cfg.num_threads)
     torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
@@ -99,10 +108,15 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
 
     env = make_env(task, cfg.seed, cfg.device)
     agent = make_agent(cfg, env)
-    run_dir = make_run_dir(cfg)
-    atomic_write_text(run_dir / "config.yaml", to_yaml(cfg))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if not resuming:
+        atomic_write_text(run_dir / "config.yaml", to_yaml(cfg))
     log = RunLogger(
-        run_dir, cfg, wandb_mode=cfg.logger.wandb.mode, project=cfg.logger.wandb.project
+        run_dir,
+        cfg,
+        wandb_mode=cfg.logger.wandb.mode,
+        project=cfg.logger.wandb.project,
+        resume=saved and saved["log"],
     )
     evaluator = Evaluator(task, agent.greedy, seed=cfg.seed + 10_000)
     convergence = Convergence(task.threshold)
@@ -114,61 +128,91 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         init_random_frames=cfg.collector.init_random_frames,
         device=cfg.device,
         auto_register_policy_transforms=False,
+        track_traj_ids=False,  # unused here; it would also be stored with every transition
     )
+    p = Progress(next_eval=cfg.eval.every_episodes, next_checkpoint=cfg.checkpoint.every_frames)
+    if saved is not None:
+        p = restore(saved, saved_dir, rb, agent, evaluator, convergence, env, collector)
 
-    frames = episodes = 0
-    update_credit = 0.0
-    next_eval = cfg.eval.every_episodes
-    last_eval = float("nan")
-    last_metrics: dict[str, float] = {}
-    start = time.perf_counter()
-    pbar = tqdm(total=cfg.total_frames, unit="f", disable=not cfg.logger.progress)
+    memmap = cfg.replay.storage == "memmap"
+
+    def checkpoint() -> None:
+        p.wall_time_s = time.perf_counter() - start
+        state = {
+            "progress": p,
+            "agent": agent.state_dict(),
+            "buffer": None if memmap else rb.state_dict(),
+            "evaluator": evaluator.state_dict(),
+            "convergence": asdict(convergence),
+            "log": log.state_dict(),
+            "collector": collector.state_dict(),
+            "carrier": collector._carrier.clone(),  # the observation the next step starts from
+            "env": env_state(env),
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+        }
+        write_checkpoint(run_dir, p.frames, state, rb if memmap else None)
+
+    start = time.perf_counter() - p.wall_time_s
+    stop = StopRequest()  # SIGTERM / SIGINT: finish the batch, checkpoint, return
+    pbar = tqdm(total=cfg.total_frames, initial=p.frames, unit="f", disable=not cfg.logger.progress)
     for data in collector:
         # 1. store what was collected
         data = data.reshape(-1)
         rb.extend(data)
-        frames += data.numel()
+        p.frames += data.numel()
         agent.explore_step(data.numel())
         done = data["next", "done"].reshape(-1)
         for ret, length in zip(
             data["next", "episode_reward"][done].reshape(-1).tolist(),
             data["next", "step_count"][done].reshape(-1).tolist(),
         ):
-            episodes += 1
-            log.log({"train/episode_return": ret, "train/episode_length": length}, episodes)
+            p.episodes += 1
+            log.log({"train/episode_return": ret, "train/episode_length": length}, p.episodes)
 
         # 2. learn: utd updates per frame collected after the random warm-up
-        update_credit += (
-            max(0, min(data.numel(), frames - cfg.collector.init_random_frames)) * cfg.optim.utd
-        )
-        while update_credit >= 1:
-            update_credit -= 1
+        learn_frames = min(data.numel(), p.frames - cfg.collector.init_random_frames)
+        p.update_credit += max(0, learn_frames) * cfg.optim.utd
+        while p.update_credit >= 1:
+            p.update_credit -= 1
             batch = rb.sample()
             loss, td_abs = agent.update(batch)
+            check_finite(loss=loss, priority=td_abs, update=agent.n_updates, frames=p.frames)
             rb.update_priority(batch["index"], td_abs)
             if agent.n_updates % cfg.logger.every_updates == 0:
-                fps = frames / (time.perf_counter() - start)
+                fps = p.frames / (time.perf_counter() - start)
                 log.log(
                     {"train/loss": loss, "train/buffer_size": len(rb), "train/fps": fps}
                     | {f"train/{k}": v for k, v in agent.metrics().items()},
-                    frames,
+                    p.frames,
                 )
 
         # 3. evaluate every eval.every_episodes training episodes
-        if episodes >= next_eval:
-            next_eval = (episodes // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
-            last_eval, last_metrics = evaluate(evaluator, convergence, log, cfg, episodes, frames)
+        if p.episodes >= p.next_eval:
+            every = cfg.eval.every_episodes
+            p.next_eval = (p.episodes // every + 1) * every
+            p.last_eval, p.last_metrics = evaluate(
+                evaluator, convergence, log, cfg, p.episodes, p.frames
+            )
 
         pbar.update(data.numel())
         pbar.set_postfix(
-            fps=f"{frames / (time.perf_counter() - start):.0f}",
-            eval=f"{last_eval:.1f}",
+            fps=f"{p.frames / (time.perf_counter() - start):.0f}",
+            eval=f"{p.last_eval:.1f}",
             refresh=False,
         )
-        if convergence.converged and cfg.stop_on_convergence:
+        finished = (convergence.converged and cfg.stop_on_convergence) or stop.requested
+        # 4. checkpoint every checkpoint.every_frames
+        if cfg.checkpoint.every_frames and p.frames >= p.next_checkpoint and not finished:
+            p.next_checkpoint += cfg.checkpoint.every_frames * (
+                1 + (p.frames - p.next_checkpoint) // cfg.checkpoint.every_frames
+            )
+            checkpoint()
+        if finished:
             break
 
     pbar.close()
+    stop.uninstall()
+    checkpoint()  # the final state: a stopped run resumes from here
     collector.shutdown()
     evaluator.close()
     summary = {
@@ -184,10 +228,11 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         "best_eval_mean": None
         if convergence.best_eval_mean == -math.inf
         else convergence.best_eval_mean,
-        "last_eval": {k.removeprefix("eval/"): float(v) for k, v in last_metrics.items()},
-        "success_rate": _float_or_none(last_metrics.get("eval/success_rate")),
-        "frames": frames,
-        "episodes": episodes,
+        "last_eval": {k.removeprefix("eval/"): float(v) for k, v in p.last_metrics.items()},
+        "success_rate": _float_or_none(p.last_metrics.get("eval/success_rate")),
+        "stopped_early": stop.requested,
+        "frames": p.frames,
+        "episodes": p.episodes,
         "updates": agent.n_updates,
         "wall_time_s": time.perf_counter() - start,
         "run_dir": str(run_dir),
@@ -196,6 +241,53 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     log.plot(f"{cfg.task} {cfg.replay.strategy} seed {cfg.seed}", task.threshold)
     log.close()
     return summary
+
+
+class StopRequest:
+    """SIGTERM or SIGINT asks the loop to stop after the current batch, with a checkpoint, so
+    ``resume`` continues exactly there (a SIGKILL loses at most what followed the last one)."""
+
+    def __init__(self):
+        self.requested = False
+        self._old = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._old[sig] = signal.signal(sig, self._request)
+
+    def _request(self, signum, frame) -> None:
+        self.requested = True
+
+    def uninstall(self) -> None:
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+
+def check_finite(update: int, frames: int, **tensors: torch.Tensor) -> None:
+    """Stop on NaN/inf before it reaches the buffer's priorities or a checkpoint."""
+    for name, value in tensors.items():
+        if not torch.isfinite(value).all():
+            raise FloatingPointError(
+                f"non-finite {name} at update {update} (frame {frames}): {value.flatten()[:8]}; "
+                "the run stops here and its last checkpoint is left as it was"
+            )
+
+
+def restore(saved, saved_dir, rb, agent, evaluator, convergence, env, collector) -> Progress:
+    """Put every component back in the state ``saved`` recorded; returns the loop's counters."""
+    if saved["buffer"] is None:
+        rb.loads(saved_dir / "buffer")
+    else:
+        rb.load_state_dict(saved["buffer"])
+    agent.load_state_dict(saved["agent"])
+    evaluator.load_state_dict(saved["evaluator"])
+    for key, value in saved["convergence"].items():
+        setattr(convergence, key, value)
+    collector.load_state_dict(saved["collector"], strict=False)
+    if restore_env(env, saved["env"]):
+        collector._carrier = saved["carrier"]  # TorchRL 0.15 keeps the next step's input here
+    torch.set_rng_state(saved["rng"]["torch"])
+    np.random.set_state(saved["rng"]["numpy"])
+    return saved["progress"]
 
 
 def _float_or_none(value) -> float | None:

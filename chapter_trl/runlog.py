@@ -44,23 +44,49 @@ class RunLogger:
     """Fans scalars out to TorchRL's CSVLogger and WandbLogger and keeps the curves for the plot."""
 
     def __init__(
-        self, run_dir: Path, cfg, wandb_mode: str = "offline", project: str = "chapter_trl"
+        self,
+        run_dir: Path,
+        cfg,
+        wandb_mode: str = "offline",
+        project: str = "chapter_trl",
+        resume: dict | None = None,
     ):
+        """``resume``: a ``state_dict()`` of the run being continued. Rows written after it (by a
+        process that died before its next checkpoint) are cut off, so none is repeated."""
         self.run_dir = run_dir
+        self.csv_dir = run_dir / "logs" / "scalars"
+        if resume is not None:
+            self._truncate_csvs(resume["csv_sizes"])
         self.loggers = [CSVLogger(exp_name="logs", log_dir=str(run_dir))]
+        self.wandb_id = resume.get("wandb_id") if resume else None
         if wandb_mode != "disabled":
             from torchrl.record.loggers.wandb import WandbLogger
 
-            self.loggers.append(
-                WandbLogger(
-                    exp_name=run_dir.name,
-                    offline=wandb_mode == "offline",
-                    save_dir=str(run_dir),
-                    project=project,
-                    config=OmegaConf.to_container(cfg, resolve=True),
-                )
+            wandb = WandbLogger(
+                exp_name=run_dir.name,
+                offline=wandb_mode == "offline",
+                save_dir=str(run_dir),
+                project=project,
+                id=self.wandb_id,  # the same W&B run when resuming
+                config=OmegaConf.to_container(cfg, resolve=True),
             )
+            self.wandb_id = wandb.experiment.id
+            self.loggers.append(wandb)
         self.history: dict[str, list[tuple[int, float]]] = defaultdict(list)
+        if resume is not None:
+            self.history.update({k: list(v) for k, v in resume["history"].items()})
+
+    def _truncate_csvs(self, sizes: dict[str, int]) -> None:
+        for path in self.csv_dir.rglob("*.csv") if self.csv_dir.exists() else []:
+            with open(path, "r+b") as f:
+                f.truncate(sizes.get(str(path.relative_to(self.csv_dir)), 0))
+
+    def state_dict(self) -> dict:
+        """What resuming needs: each CSV's size now, the curves for the plot, the W&B run id."""
+        sizes = {}
+        for path in self.csv_dir.rglob("*.csv") if self.csv_dir.exists() else []:
+            sizes[str(path.relative_to(self.csv_dir))] = path.stat().st_size
+        return {"csv_sizes": sizes, "history": dict(self.history), "wandb_id": self.wandb_id}
 
     def log(self, metrics: dict[str, float], step: int) -> None:
         for name, value in metrics.items():

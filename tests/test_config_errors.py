@@ -28,3 +28,48 @@ def test_bad_config_fails_before_training(dqn_cfg, tmp_path, overrides, named, a
     message = str(err.value)
     assert named in message and allowed in message, message
     assert not (tmp_path / "run").exists(), "a run folder was created before the config was checked"
+
+
+# The checkpoint issue's table: each bad config fails before training, naming key, value, allowed.
+TABLE = [
+    ("dqn", "task=NoSuchTask-v9", "task='NoSuchTask-v9'", "allowed"),
+    ("dqn", "replay.strategy=cxh", "replay.strategy='cxh'", "allowed"),
+    ("dqn", "replay.strategy=h", "replay.strategy='h'", "HER needs a goal task"),
+    ("dqn", "replay.strategy=p replay.alpha=-0.5", "replay.alpha=-0.5", ">= 0"),
+    ("dqn", "replay.strategy=p replay.beta=1.2", "replay.beta=1.2", "[0, 1]"),
+    ("ddpg", "target.tau=0", "target.tau=0", "(0, 1]"),
+    ("ddpg", "target.tau=1.5", "target.tau=1.5", "(0, 1]"),
+    ("dqn", "replay.batch_size=200 replay.capacity=100", "replay.batch_size=200", "[1, "),
+    ("dqn", "replay.strategy=c replay.n_latest=64", "replay.n_latest=64", "batch_size=64"),
+    ("dqn", "total_frames=0", "total_frames=0", "positive"),
+    ("ddpg", "algo=ppo", "algo='ppo'", "ddpg, td3"),
+    ("dqn", "logger.wandb.mode=loud", "logger.wandb.mode='loud'", "offline, online, disabled"),
+    ("ddpg", "task=CartPole-v1", "task='CartPole-v1'", "continuous actions"),
+    ("dqn", "task=Pendulum-v1", "task='Pendulum-v1'", "discrete actions"),
+    ("dqn", "resume=/no/such/run", "resume='/no/such/run'", "no such run folder"),
+]
+
+
+@pytest.mark.parametrize("recipe,overrides,named,allowed", TABLE, ids=[t[1] for t in TABLE])
+def test_table_of_bad_configs(recipe, overrides, named, allowed, tmp_path, dqn_cfg, ddpg_cfg):
+    from chapter_trl.algos import ddpg, dqn
+
+    cfg = (dqn_cfg if recipe == "dqn" else ddpg_cfg)(*overrides.split())
+    algo, action = (dqn, "discrete") if recipe == "dqn" else (ddpg, "continuous")
+    with pytest.raises(ValueError) as err:
+        train(cfg, algo.make_agent, action=action)
+    assert named in str(err.value) and allowed in str(err.value), str(err.value)
+    assert not (tmp_path / "run").exists()
+
+
+def test_resume_with_a_changed_config_is_refused_with_a_diff(dqn_cfg, tmp_path):
+    short = ("total_frames=600", "collector.init_random_frames=400")
+    train(dqn_cfg(*short), make_agent, action="discrete")
+    files = sorted((tmp_path / "run").rglob("*"))
+    with pytest.raises(ValueError) as err:
+        train(dqn_cfg(*short, "optim.lr=0.5", "resume=auto"), make_agent, action="discrete")
+    assert "changed config is refused" in str(err.value)
+    assert "optim.lr: 0.0023 -> 0.5" in str(err.value)
+    with pytest.raises(ValueError, match="already holds a checkpoint; pass resume=auto"):
+        train(dqn_cfg(*short), make_agent, action="discrete")
+    assert sorted((tmp_path / "run").rglob("*")) == files  # nothing written

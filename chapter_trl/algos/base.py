@@ -82,6 +82,26 @@ class Agent:
         td_abs = batch.get(self.loss.tensor_keys.priority).detach().sqrt().reshape(-1)
         return loss.detach(), td_abs
 
+    def state_dict(self) -> dict:
+        """Networks and their targets, exploration schedule, optimizers, target-update counter."""
+        return {
+            "loss": self.loss.state_dict(),
+            "policy": self.policy.state_dict(),
+            "optimizers": {k: opt.state_dict() for k, opt in self.optimizers.items()},
+            # HardUpdate counts updates between copies; SoftUpdate keeps no state
+            "target_updater": {"counter": getattr(self.target_updater, "counter", None)},
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.policy.load_state_dict(state["policy"])
+        for k, opt in self.optimizers.items():
+            opt.load_state_dict(state["optimizers"][k])
+        if state["target_updater"]["counter"] is not None:
+            self.target_updater.counter = state["target_updater"]["counter"]
+        self.n_updates = state["n_updates"]
+
     def explore_step(self, frames: int) -> None:
         if self.exploration is not None:
             self.exploration.step(frames)

@@ -5,6 +5,7 @@ seed: 0
 device: cpu
 num_threads: 1          # measured: 2 threads gain 10% alone and run 3x slower beside another job
 run_dir: null           # null: a new timestamped folder under runs/
+resume: null            # null, auto (continue run_dir if it holds a checkpoint), or a run folder
 stop_on_convergence: true
 
 collector:
@@ -39,7 +40,7 @@ logger:
     project: chapter_trl
 
 checkpoint:
-  every_frames: 0       # 0: only at the end
+  every_frames: 0       # also every this many frames (0: only at the end)
 
 hydra:
   run:

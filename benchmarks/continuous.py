@@ -1,0 +1,132 @@
+"""DDPG and TD3 on the continuous tasks, beside rl-baselines3-zoo's published figures.
+
+Each (task, algo, strategy, seed) is one `recipes/ddpg.py` run with the task's frame budget; it
+runs the whole budget (no early stop) so the final eval return is comparable with the zoo's.
+Results append to a JSON-lines file and finished runs are skipped: the same command resumes or
+extends the sweep.
+
+    python benchmarks/continuous.py                                   # every task, 3 seeds
+    python benchmarks/continuous.py --tasks Pendulum-v1 --seeds 0 1 2
+
+The last line of output is one JSON object with the table's figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import statistics
+from pathlib import Path
+
+import torch
+
+from chapter_trl.algos.ddpg import make_agent
+from chapter_trl.config import load_config
+from chapter_trl.loop import train
+
+# task -> (frame budget, rl-baselines3-zoo DDPG figure: mean return at those steps)
+TASKS = {
+    "Pendulum-v1": (20_000, -152.1),
+    "MountainCarContinuous-v0": (300_000, 93.5),
+    "LunarLanderContinuous-v3": (300_000, 230.2),
+}
+RUNS = [("ddpg", "baseline"), ("ddpg", "cp"), ("td3", "baseline"), ("td3", "cp")]
+
+
+def first_step_at(run_dir: Path, threshold: float) -> int | None:
+    """Env frames at the first 20-episode eval whose mean reached the threshold."""
+    evals = run_dir / "logs" / "scalars" / "eval" / "mean_return.csv"
+    episodes = run_dir / "logs" / "scalars" / "train" / "episode_length.csv"
+    if not evals.exists():
+        return None
+    lengths = [float(r[1]) for r in csv.reader(episodes.open())]
+    for ep, mean in csv.reader(evals.open()):
+        if float(mean) >= threshold:
+            return int(sum(lengths[: int(ep)]))
+    return None
+
+
+def run(task: str, algo: str, strategy: str, seed: int, frames: int, root: Path) -> dict:
+    run_dir = root / f"{task}-{algo}-{strategy}-s{seed}"
+    cfg = load_config(
+        "ddpg",
+        [
+            f"task={task}",
+            f"algo={algo}",
+            f"replay.strategy={strategy}",
+            f"seed={seed}",
+            f"total_frames={frames}",
+            f"run_dir={run_dir}",
+            "stop_on_convergence=false",
+            "logger.wandb.mode=disabled",
+            "logger.progress=false",
+        ],
+    )
+    s = train(cfg, make_agent, action="continuous")
+    return {
+        "task": task,
+        "algo": algo,
+        "strategy": strategy,
+        "seed": seed,
+        "frames": s["frames"],
+        "final_eval_return": s["last_eval"].get("mean_return"),
+        "converged": s["converged"],
+        "steps_to_convergence": s["steps_to_convergence"],
+        "first_eval_at_threshold": first_step_at(run_dir, s["threshold"]),
+        "wall_time_s": s["wall_time_s"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/continuous.jsonl"))
+    parser.add_argument("--runs", type=Path, default=Path("runs/continuous"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    done = []
+    if args.out.exists():
+        done = [json.loads(line) for line in args.out.read_text().splitlines()]
+    have = {(r["task"], r["algo"], r["strategy"], r["seed"]) for r in done}
+    for task in args.tasks:
+        for algo, strategy in RUNS:
+            for seed in args.seeds:
+                if (task, algo, strategy, seed) in have:
+                    continue
+                result = run(task, algo, strategy, seed, TASKS[task][0], args.runs)
+                done.append(result)
+                with open(args.out, "a") as f:
+                    f.write(json.dumps(result) + "\n")
+                print(json.dumps(result), flush=True)
+
+    table = {}
+    print("\nfinal 20-episode eval return, mean (min..max) over seeds;")
+    print("frames at the first eval >= threshold")
+    for task in args.tasks:
+        frames, zoo = TASKS[task]
+        print(f"{task} ({frames} frames; rl-baselines3-zoo DDPG: {zoo})")
+        for algo, strategy in RUNS:
+            rs = [
+                r
+                for r in done
+                if (r["task"], r["algo"], r["strategy"]) == (task, algo, strategy)
+                and r["seed"] in args.seeds
+            ]
+            if not rs:
+                continue
+            ret = [r["final_eval_return"] for r in rs]
+            hit = [r["first_eval_at_threshold"] for r in rs]
+            table[f"{task}/{algo}/{strategy}"] = {"final_return": ret, "first_at_threshold": hit}
+            print(
+                f"  {algo:>4} {strategy:<8} {statistics.mean(ret):8.1f} "
+                f"({min(ret):.1f}..{max(ret):.1f})  first at threshold: {hit}"
+            )
+    print(json.dumps({"runs": table, "zoo_ddpg": {t: TASKS[t][1] for t in args.tasks}}))
+
+
+if __name__ == "__main__":
+    main()

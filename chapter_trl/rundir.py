@@ -1,0 +1,72 @@
+"""Which folder a run writes to, and whether it continues an earlier run there."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from chapter_trl.checkpoint import has_checkpoint
+from chapter_trl.config import ConfigError
+
+# keys that may differ between a run and its resumption
+RESUME_FREE_KEYS = ("resume", "run_dir", "logger.progress")
+
+
+def resolve_run_dir(cfg: DictConfig) -> tuple[Path, bool]:
+    """(run folder, resuming?) for ``run_dir`` and ``resume`` (null, "auto" or a run folder).
+
+    Raises before anything is written: resume of a folder without a checkpoint, resume with a
+    changed config (the message lists the changed keys), or a fresh run into a folder that
+    already holds a checkpoint (it would be overwritten; use resume=auto).
+    """
+    resume = cfg.get("resume")
+    if resume not in (None, "auto"):
+        path = Path(resume)
+        if not path.is_dir():
+            raise ConfigError(f"resume={resume!r}: no such run folder")
+        if not has_checkpoint(path):
+            raise ConfigError(f"resume={resume!r}: the folder holds no checkpoint to resume")
+        _refuse_changed_config(cfg, path)
+        return path, True
+    if cfg.run_dir:
+        path = Path(cfg.run_dir)
+        if has_checkpoint(path):
+            if resume != "auto":
+                raise ConfigError(
+                    f"run_dir={str(path)!r} already holds a checkpoint; pass resume=auto to "
+                    "continue that run, or choose another run_dir"
+                )
+            _refuse_changed_config(cfg, path)
+            return path, True
+    else:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+        path = Path("runs") / f"{cfg.task}-{cfg.replay.strategy}-s{cfg.seed}-{stamp}"
+    return path, False
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for key, value in d.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flat(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def _refuse_changed_config(cfg: DictConfig, path: Path) -> None:
+    saved = _flat(OmegaConf.to_container(OmegaConf.load(path / "config.yaml"), resolve=True))
+    now = _flat(OmegaConf.to_container(cfg, resolve=True))
+    changed = [
+        f"  {key}: {saved.get(key)!r} -> {now.get(key)!r}"
+        for key in sorted(set(saved) | set(now))
+        if saved.get(key) != now.get(key) and not key.startswith(RESUME_FREE_KEYS)
+    ]
+    if changed:
+        raise ConfigError(
+            f"resume={str(path)!r} with a changed config is refused; changed keys:\n"
+            + "\n".join(changed)
+        )

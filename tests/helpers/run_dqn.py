@@ -1,0 +1,31 @@
+"""Run the DQN recipe's training in this process, for the checkpoint tests' subprocesses.
+
+    python tests/helpers/run_dqn.py [--kill-at-commit N] key=value ...
+
+--kill-at-commit N: SIGKILL this process inside the N-th checkpoint write, after its files are
+written and before the rename that makes it visible (the worst moment to die).
+"""
+
+import os
+import signal
+import sys
+
+from chapter_trl import checkpoint
+from chapter_trl.algos.dqn import make_agent
+from chapter_trl.config import load_config
+from chapter_trl.loop import train
+
+args = sys.argv[1:]
+if args and args[0] == "--kill-at-commit":
+    kill_at, args = int(args[1]), args[2:]
+    commit, calls = checkpoint._commit, [0]
+
+    def dying_commit(tmp, final):
+        calls[0] += 1
+        if calls[0] == kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
+        commit(tmp, final)
+
+    checkpoint._commit = dying_commit
+
+train(load_config("dqn", args), make_agent, action="discrete")

@@ -1,0 +1,179 @@
+"""Checkpoint and resume: killed runs lose nothing, resumed runs continue exactly."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from chapter_trl.algos.dqn import make_agent
+from chapter_trl.checkpoint import CheckpointError, read_checkpoint
+from chapter_trl.loop import train
+
+REPO = Path(__file__).resolve().parents[1]
+RUN = [sys.executable, str(REPO / "tests" / "helpers" / "run_dqn.py")]
+BASE = [
+    "total_frames=4000",
+    "collector.init_random_frames=512",
+    "checkpoint.every_frames=512",
+    "logger.every_updates=1",
+    "logger.wandb.mode=disabled",
+    "logger.progress=false",
+    "stop_on_convergence=false",
+    "eval.every_episodes=20",
+    "eval.episodes=5",
+]
+
+
+def _rows(run_dir: Path) -> dict[str, list[str]]:
+    """Every CSV's rows; for wall-clock figures (fps) only their steps."""
+    scalars = run_dir / "logs" / "scalars"
+    rows = {}
+    for path in scalars.rglob("*.csv"):
+        lines = path.read_text().splitlines()
+        if path.name == "fps.csv":
+            lines = [line.split(",")[0] for line in lines]
+        rows[str(path.relative_to(scalars))] = lines
+    return rows
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("full") / "run"
+    subprocess.run([*RUN, *BASE, f"run_dir={run_dir}"], check=True, cwd=REPO)
+    return run_dir
+
+
+def _final_buffer(run_dir):
+    state, _ = read_checkpoint(run_dir)
+    return state["buffer"]
+
+
+def _assert_same_run(run_dir, reference):
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["frames"] == 4000 and not summary["stopped_early"]
+    assert _rows(run_dir) == _rows(reference)  # every CSV: same rows, none repeated or missing
+    a, b = _final_buffer(run_dir), _final_buffer(reference)
+    assert a["_writer"] == b["_writer"] and a["_storage"]["_len"] == b["_storage"]["_len"]
+    from tensordict import TensorDict
+
+    n = a["_storage"]["_len"]  # slots past it were never written
+    stored_a = TensorDict.from_dict(a["_storage"]["_storage"], auto_batch_size=True)[:n]
+    stored_b = TensorDict.from_dict(b["_storage"]["_storage"], auto_batch_size=True)[:n]
+    differ = [k for k in stored_a.keys(True, True) if not torch.equal(stored_a[k], stored_b[k])]
+    assert not differ, f"buffer contents differ in {differ}"
+
+
+@pytest.mark.parametrize("kill", ["mid-checkpoint-write", "at-a-random-time"])
+def test_sigkill_then_resume_equals_an_uninterrupted_run(kill, tmp_path, uninterrupted):
+    run_dir = tmp_path / "run"
+    if kill == "mid-checkpoint-write":  # dies inside its 3rd checkpoint, before the rename
+        proc = subprocess.run(
+            [*RUN, "--kill-at-commit", "3", *BASE, f"run_dir={run_dir}"], cwd=REPO
+        )
+        assert proc.returncode == -signal.SIGKILL
+        assert json.loads((run_dir / "checkpoint.json").read_text())["frames"] == 1024
+    else:
+        proc = subprocess.Popen([*RUN, *BASE, f"run_dir={run_dir}"], cwd=REPO)
+        deadline = time.time() + 60
+        while not (run_dir / "checkpoint.json").exists() and time.time() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.5)  # somewhere after the first checkpoint
+        proc.kill()
+        proc.wait()
+    assert not (run_dir / "summary.json").exists()
+    subprocess.run([*RUN, *BASE, f"run_dir={run_dir}", f"resume={run_dir}"], check=True, cwd=REPO)
+    _assert_same_run(run_dir, uninterrupted)
+
+
+def test_sigterm_stops_cleanly_and_resume_continues_exactly(tmp_path, uninterrupted):
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen([*RUN, *BASE, f"run_dir={run_dir}"], cwd=REPO)
+    deadline = time.time() + 60
+    while not (run_dir / "checkpoint.json").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(60) == 0
+    stopped = json.loads((run_dir / "summary.json").read_text())
+    assert stopped["stopped_early"] and stopped["frames"] < 4000
+    subprocess.run([*RUN, *BASE, f"run_dir={run_dir}", "resume=auto"], check=True, cwd=REPO)
+    _assert_same_run(run_dir, uninterrupted)
+    # the next 100 losses after the stop are the uninterrupted run's
+    losses = _rows(run_dir)["train/loss.csv"]
+    reference = _rows(uninterrupted)["train/loss.csv"]
+    after = [i for i, row in enumerate(reference) if int(row.split(",")[0]) > stopped["frames"]]
+    assert (
+        len(after) >= 100
+        and losses[after[0] : after[0] + 100] == reference[after[0] : after[0] + 100]
+    )
+
+
+def test_corrupt_checkpoint_is_refused_and_left_as_is(tmp_path, dqn_cfg):
+    cfg = dqn_cfg(
+        "total_frames=800", "collector.init_random_frames=400", "stop_on_convergence=false"
+    )
+    train(cfg, make_agent, action="discrete")
+    pointer = json.loads((tmp_path / "run" / "checkpoint.json").read_text())
+    state = tmp_path / "run" / pointer["latest"] / "state.pt"
+    data = state.read_bytes()
+    state.write_bytes(data[: len(data) // 2])  # truncated
+    with pytest.raises(CheckpointError, match="corrupt or truncated"):
+        train(
+            dqn_cfg(
+                "total_frames=800",
+                "collector.init_random_frames=400",
+                "stop_on_convergence=false",
+                "resume=auto",
+            ),
+            make_agent,
+            action="discrete",
+        )
+    assert state.read_bytes() == data[: len(data) // 2]
+
+
+def test_nan_stops_the_run_naming_the_step_and_keeps_the_last_checkpoint(
+    tmp_path, dqn_cfg, monkeypatch
+):
+    from chapter_trl.algos.base import Agent
+
+    update = Agent.update
+
+    def poisoned(self, batch):
+        loss, td = update(self, batch)
+        return (loss * float("nan"), td) if self.n_updates == 300 else (loss, td)
+
+    monkeypatch.setattr(Agent, "update", poisoned)
+    cfg = dqn_cfg(
+        "total_frames=3000",
+        "collector.init_random_frames=400",
+        "checkpoint.every_frames=256",
+        "stop_on_convergence=false",
+    )
+    with pytest.raises(FloatingPointError, match="non-finite loss at update 300"):
+        train(cfg, make_agent, action="discrete")
+    state, _ = read_checkpoint(tmp_path / "run")
+    assert state["agent"]["n_updates"] < 300
+    assert all(
+        torch.isfinite(v).all() for v in state["agent"]["loss"].values() if v.is_floating_point()
+    )
+
+
+def test_same_seed_gives_identical_losses_and_returns(tmp_path, dqn_cfg):
+    rows = []
+    for name in ("a", "b"):
+        cfg = dqn_cfg(
+            "total_frames=2528",
+            "collector.init_random_frames=512",
+            "logger.every_updates=1",
+            "stop_on_convergence=false",
+            f"run_dir={tmp_path / name}",
+        )
+        train(cfg, make_agent, action="discrete")
+        rows.append(_rows(tmp_path / name))
+    assert len(rows[0]["train/loss.csv"]) == 1008  # (2528 - 512) / 2 updates
+    assert rows[0]["train/loss.csv"] == rows[1]["train/loss.csv"]
+    assert rows[0]["train/episode_return.csv"] == rows[1]["train/episode_return.csv"]
