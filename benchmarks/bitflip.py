@@ -19,6 +19,7 @@ import statistics
 from pathlib import Path
 
 import torch
+from results import Results
 
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.config import load_config
@@ -73,21 +74,15 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    done = []
-    if args.out.exists():
-        done = [json.loads(line) for line in args.out.read_text().splitlines()]
-    have = {(r["n"], r["strategy"], r["seed"], r["budget_frames"]) for r in done}
+    results = Results(args.out, key=("n", "strategy", "seed", "budget_frames"))
     for n in args.ns:
         for name, strategy in STRATEGIES.items():
             for seed in args.seeds:
                 frames = args.frames_per_bit * n
-                if (n, strategy, seed, frames) in have:
+                if results.has(n=n, strategy=strategy, seed=seed, budget_frames=frames):
                     continue
                 result = run(n, strategy, seed, frames, args.runs)
-                done.append(result)
-                with open(args.out, "a") as f:  # one line per finished run
-                    f.write(json.dumps(result) + "\n")
+                results.add(result)
                 print(
                     f"BitFlip-{n} {name} seed {seed}: success {result['success']:.2f}, "
                     f"frames {result['frames']}/{frames}",
@@ -104,7 +99,7 @@ def main() -> None:
             key = (n, strategy, frames)
             rs = [
                 r["success"]
-                for r in done
+                for r in results.rows
                 if (r["n"], r["strategy"], r["budget_frames"]) == key and r["seed"] in args.seeds
             ]
             row[name] = {

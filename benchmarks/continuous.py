@@ -20,6 +20,7 @@ import statistics
 from pathlib import Path
 
 import torch
+from results import Results
 
 from chapter_trl.algos.ddpg import make_agent
 from chapter_trl.config import load_config
@@ -87,20 +88,14 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    done = []
-    if args.out.exists():
-        done = [json.loads(line) for line in args.out.read_text().splitlines()]
-    have = {(r["task"], r["algo"], r["strategy"], r["seed"]) for r in done}
+    results = Results(args.out, key=("task", "algo", "strategy", "seed"))
     for task in args.tasks:
         for algo, strategy in RUNS:
             for seed in args.seeds:
-                if (task, algo, strategy, seed) in have:
+                if results.has(task=task, algo=algo, strategy=strategy, seed=seed):
                     continue
                 result = run(task, algo, strategy, seed, TASKS[task][0], args.runs)
-                done.append(result)
-                with open(args.out, "a") as f:
-                    f.write(json.dumps(result) + "\n")
+                results.add(result)
                 print(json.dumps(result), flush=True)
 
     table = {}
@@ -112,7 +107,7 @@ def main() -> None:
         for algo, strategy in RUNS:
             rs = [
                 r
-                for r in done
+                for r in results.rows
                 if (r["task"], r["algo"], r["strategy"]) == (task, algo, strategy)
                 and r["seed"] in args.seeds
             ]

@@ -101,9 +101,12 @@ def test_dqn_refuses_a_continuous_task(dqn_cfg):
         train(dqn_cfg("task=Pendulum-v1"), make_agent, action="discrete")
 
 
-@pytest.mark.parametrize("strategy", ["c", "p", "cp"])
-def test_ddpg_trains_with_replay_strategies(ddpg_cfg, strategy):
+@pytest.mark.parametrize("strategy", ["baseline", "c", "p", "cp", "h", "ch", "ph", "chp"])
+def test_ddpg_trains_with_every_strategy(ddpg_cfg, strategy):
+    # H strategies need goals: the goal version of Pendulum
+    task = "Pendulum-v1-goal" if "h" in strategy else "Pendulum-v1"
     cfg = ddpg_cfg(
+        f"task={task}",
         f"replay.strategy={strategy}",
         "total_frames=1200",
         "collector.init_random_frames=800",
@@ -119,17 +122,3 @@ def test_ddpg_solves_pendulum_within_25k_frames(ddpg_cfg):
     summary = train(ddpg_cfg("total_frames=25000", "seed=1"), ddpg.make_agent, action="continuous")
     assert summary["best_eval_mean"] >= -200
     assert summary["converged"] and summary["frames"] <= 25008
-
-
-@pytest.mark.parametrize("strategy", ["h", "ch", "ph", "chp"])
-def test_ddpg_trains_with_her_on_a_goal_task(ddpg_cfg, strategy):
-    cfg = ddpg_cfg(
-        "task=Pendulum-v1-goal",
-        f"replay.strategy={strategy}",
-        "total_frames=1200",
-        "collector.init_random_frames=800",
-        "network.hidden=[64,64]",
-        "eval.every_episodes=100",
-    )
-    summary = train(cfg, ddpg.make_agent, action="continuous")
-    assert summary["frames"] == 1200 and summary["updates"] == 400

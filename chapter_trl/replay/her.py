@@ -104,20 +104,8 @@ def _uniform(n: int) -> np.ndarray:
     return torch.rand(n, dtype=torch.float64).numpy()
 
 
-class HindsightReplayBuffer(TensorDictReplayBuffer):
-    """HER at sample time (``her_mode="sample"``): a fraction k/(k+1) of each batch is relabelled.
-
-    Bookkeeping: every transition gets a global write position p (slot = p mod capacity), and each
-    slot remembers the positions of its episode's first and last transition (last = -1 while the
-    episode runs). With ``n_envs`` envs, write time-major ([T, n_envs] flattened), so env e's
-    transitions sit at positions e, e + n_envs, ...: an episode is an arithmetic run of positions
-    and any of its steps is found in O(1). Only transitions of finished episodes are relabelled,
-    which keeps "final" exact. Goals never cross the write position: "future" and "final" only look
-    forward from a stored transition, and "episode" starts at the oldest position still stored.
-    "random" draws from any stored transition, as in the HER paper's variant of that name.
-
-    Priority updates through ``"index"`` reach the stored transition, relabelled or not.
-    """
+class _Hindsight(TensorDictReplayBuffer):
+    """What both HER buffers hold: the task's goal functions, the goal strategy, k, n_envs."""
 
     def __init__(
         self,
@@ -132,8 +120,30 @@ class HindsightReplayBuffer(TensorDictReplayBuffer):
         self.goal_task = goal_task
         self.strategy = strategy
         self.k = k
-        self.relabel_fraction = k / (k + 1)
         self.n_envs = n_envs
+
+    def add(self, data: TensorDictBase) -> int:
+        return self.extend(data.unsqueeze(0))[0]
+
+
+class HindsightReplayBuffer(_Hindsight):
+    """HER at sample time (``her_mode="sample"``): a fraction k/(k+1) of each batch is relabelled.
+
+    Bookkeeping: every transition gets a global write position p (slot = p mod capacity), and each
+    slot remembers the positions of its episode's first and last transition (last = -1 while the
+    episode runs). With ``n_envs`` envs, write time-major ([T, n_envs] flattened), so env e's
+    transitions sit at positions e, e + n_envs, ...: an episode is an arithmetic run of positions
+    and any of its steps is found in O(1). Only transitions of finished episodes are relabelled,
+    which keeps "final" exact. Goals never cross the write position: "future" and "final" only look
+    forward from a stored transition, and "episode" starts at the oldest position still stored.
+    "random" draws from any stored transition, as in the HER paper's variant of that name.
+
+    Priority updates through ``"index"`` reach the stored transition, relabelled or not.
+    """
+
+    def __init__(self, *, k: float = 4, n_envs: int = 1, **kwargs: Any):
+        super().__init__(k=k, n_envs=n_envs, **kwargs)
+        self.relabel_fraction = k / (k + 1)
         self._capacity = self._storage.max_size
         self._n_written = 0
         # Bookkeeping lives in numpy (a 1-transition write costs ~20 us there, ~150 us as torch
@@ -156,9 +166,6 @@ class HindsightReplayBuffer(TensorDictReplayBuffer):
         index = super().extend(tensordicts, update_priority=update_priority)
         self._record(tensordicts.get(("next", "done")).reshape(-1))
         return index
-
-    def add(self, data: TensorDictBase) -> int:
-        return self.extend(data.unsqueeze(0))[0]
 
     def _record(self, done: torch.Tensor) -> None:
         """Episode bounds for the ``done.numel()`` transitions just written, O(batch)."""
@@ -266,27 +273,15 @@ class HindsightReplayBuffer(TensorDictReplayBuffer):
         }
 
 
-class HindsightStoreReplayBuffer(TensorDictReplayBuffer):
+class HindsightStoreReplayBuffer(_Hindsight):
     """HER at write time (``her_mode="store"``, the seed paper's variant): when an episode ends,
     ``k`` relabelled copies of each of its transitions are written beside the originals, each with
     its own priority. Episodes are gathered per env until they end (O(episode length) memory)."""
 
-    def __init__(
-        self,
-        *,
-        goal_task: GoalFunctions,
-        strategy: str = "future",
-        k: int = 4,
-        n_envs: int = 1,
-        **kwargs: Any,
-    ):
-        super().__init__(**kwargs)
+    def __init__(self, *, k: int = 4, n_envs: int = 1, **kwargs: Any):
         if int(k) != k:
             raise ValueError(f"replay.her_k={k!r} is not allowed; her_mode=store needs an integer")
-        self.goal_task = goal_task
-        self.strategy = strategy
-        self.k = int(k)
-        self.n_envs = n_envs
+        super().__init__(k=int(k), n_envs=n_envs, **kwargs)
         self._running: list[list[TensorDictBase]] = [[] for _ in range(n_envs)]
 
     def extend(self, tensordicts: TensorDictBase, *, update_priority: bool | None = None):
@@ -296,9 +291,6 @@ class HindsightStoreReplayBuffer(TensorDictReplayBuffer):
             super().extend(copies, update_priority=update_priority)
         # originals last, so the newest indices (CER) are real transitions
         return super().extend(tensordicts, update_priority=update_priority)
-
-    def add(self, data: TensorDictBase) -> int:
-        return self.extend(data.unsqueeze(0))[0]
 
     def _copies_of_finished_episodes(self, td: TensorDictBase) -> TensorDictBase | None:
         columns = td.view(-1, self.n_envs)

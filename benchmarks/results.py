@@ -1,0 +1,23 @@
+"""Resumable benchmark results: one JSON line per finished run, appended as each run ends."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+class Results:
+    def __init__(self, path: Path, key: tuple[str, ...]):
+        self.path, self.key = Path(path), key
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        lines = self.path.read_text().splitlines() if self.path.exists() else []
+        self.rows = [json.loads(line) for line in lines if line.strip()]
+
+    def has(self, **fields) -> bool:
+        want = tuple(fields[k] for k in self.key)
+        return any(tuple(r[k] for k in self.key) == want for r in self.rows)
+
+    def add(self, row: dict) -> None:
+        self.rows.append(row)
+        with open(self.path, "a") as f:  # a killed sweep keeps every finished run
+            f.write(json.dumps(row) + "\n")
