@@ -158,6 +158,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     for data in collector:
         # 1. store what was collected
         data = data.reshape(-1)
+        agent.observe(data)
         rb.extend(data)
         p.frames += data.numel()
         agent.explore_step(data.numel())

@@ -12,12 +12,14 @@ from dataclasses import dataclass
 from functools import partial
 
 from chapter_trl.envs.goals import (
+    FetchGoals,
     GoalFunctions,
     LunarLanderGoals,
     MountainCarContinuousGoal,
     MountainCarGoal,
     PendulumGoal,
     make_bitflip,
+    make_fetch,
     make_lunarlander_goal,
     make_mountaincar_continuous_goal,
     make_mountaincar_goal,
@@ -109,6 +111,19 @@ TASKS: dict[str, Task] = {
             factory=make_pendulum_goal,
             goal_functions=PendulumGoal.goals,
             note="goal = target angle; with the eval goal 0 the reward is Pendulum's own",
+        ),
+        *(
+            Task(
+                name,
+                None,
+                "continuous",
+                0.9,
+                factory=partial(make_fetch, name),
+                goal_functions=FetchGoals(name),
+                metric="success",
+                note="gymnasium-robotics (the robotics extra); success: goal within 5 cm",
+            )
+            for name in ("FetchReach-v4", "FetchPush-v4")
         ),
     ]
 }

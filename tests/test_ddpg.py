@@ -122,3 +122,54 @@ def test_ddpg_solves_pendulum_within_25k_frames(ddpg_cfg):
     summary = train(ddpg_cfg("total_frames=25000", "seed=1"), ddpg.make_agent, action="continuous")
     assert summary["best_eval_mean"] >= -200
     assert summary["converged"] and summary["frames"] <= 25008
+
+
+def test_running_norm_matches_the_data_statistics():
+    from chapter_trl.algos.base import RunningNorm
+
+    torch.manual_seed(0)
+    data = torch.randn(1000, 3) * torch.tensor([1.0, 5.0, 0.1]) + torch.tensor([2.0, -1.0, 0.0])
+    norm = RunningNorm(3, eps=1e-8)
+    for chunk in data.split(37):
+        norm.update(chunk)
+    torch.testing.assert_close(norm.mean, data.mean(0), rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(norm.std, data.std(0, unbiased=False), rtol=1e-4, atol=1e-5)
+    out = norm(data)
+    torch.testing.assert_close(out.mean(0), torch.zeros(3), atol=1e-4, rtol=0)
+    assert out.abs().max() <= 5.0
+
+
+def test_normalisers_are_shared_by_actor_critic_and_targets_and_saved(ddpg_cfg):
+    from chapter_trl.algos.base import ConcatMLP
+
+    cfg = ddpg_cfg("task=Pendulum-v1-goal", "algo=td3", "network.normalize_inputs=true")
+    agent, env = _agent(cfg)
+    mlps = [
+        m
+        for net in (agent.loss.actor_network, agent.loss.qvalue_network)
+        for m in net.modules()
+        if isinstance(m, ConcatMLP)
+    ]
+    norms = list(agent.norms.values())
+    assert len(mlps) == 2 and all(m._norms == norms for m in mlps)
+    agent.observe(_batch(env, 32))
+    assert all(n.count == 32 for n in norms)
+    copy, _ = _agent(cfg)
+    copy.load_state_dict(agent.state_dict())
+    assert all(torch.equal(a.mean, b.mean) for a, b in zip(norms, copy.norms.values()))
+
+
+@pytest.mark.slow
+def test_ddpg_her_solves_fetch_reach(ddpg_cfg):
+    pytest.importorskip("gymnasium_robotics")
+    cfg = ddpg_cfg(
+        "task=FetchReach-v4",
+        "replay.strategy=h",
+        "network.normalize_inputs=true",
+        "network.hidden=[256,256]",
+        "total_frames=10000",
+        "collector.init_random_frames=1008",
+        "eval.every_episodes=10",
+    )
+    summary = train(cfg, ddpg.make_agent, action="continuous")
+    assert summary["converged"] and summary["confirm_mean"] >= 0.9

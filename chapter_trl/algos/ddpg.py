@@ -14,13 +14,27 @@ from torchrl.modules import (
 )
 from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss
 
-from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_dim, policy_in_keys
+from chapter_trl.algos.base import (
+    Agent,
+    ConcatMLP,
+    RunningNorm,
+    make_adam,
+    policy_in_dim,
+    policy_in_keys,
+)
 
 ALGOS = ("ddpg", "td3")
 NOISES = ("gaussian", "ou")
 
 
-def make_actor(cfg, env: EnvBase) -> TensorDictSequential:
+def make_norms(cfg, env: EnvBase) -> dict[str, RunningNorm]:
+    """Input normalisers shared by actor and critic (``network.normalize_inputs``)."""
+    if not cfg.network.normalize_inputs:
+        return {}
+    return {k: RunningNorm(env.observation_spec[k].shape[-1]) for k in policy_in_keys(env)}
+
+
+def make_actor(cfg, env: EnvBase, norms=None) -> TensorDictSequential:
     """MLP -> tanh, scaled to the task's action bounds (Pendulum: [-2, 2])."""
     in_keys = policy_in_keys(env)
     spec = env.action_spec
@@ -29,6 +43,7 @@ def make_actor(cfg, env: EnvBase) -> TensorDictSequential:
         out_features=spec.shape[-1],
         num_cells=list(cfg.network.hidden),
         activation_class=torch.nn.ReLU,
+        norms=list((norms or {}).values()),
     )
     return TensorDictSequential(
         TensorDictModule(mlp, in_keys=in_keys, out_keys=["action_param"]),
@@ -36,13 +51,14 @@ def make_actor(cfg, env: EnvBase) -> TensorDictSequential:
     )
 
 
-def make_critic(cfg, env: EnvBase) -> ValueOperator:
+def make_critic(cfg, env: EnvBase, norms=None) -> ValueOperator:
     in_keys = [*policy_in_keys(env), "action"]
     mlp = ConcatMLP(
         in_features=policy_in_dim(env) + env.action_spec.shape[-1],
         out_features=1,
         num_cells=list(cfg.network.hidden),
         activation_class=torch.nn.ReLU,
+        norms=list((norms or {}).values()),
     )
     return ValueOperator(mlp, in_keys=in_keys)
 
@@ -88,8 +104,9 @@ def make_loss(cfg, actor, critic, env: EnvBase):
 
 
 def make_agent(cfg, env: EnvBase) -> Agent:
-    actor = make_actor(cfg, env)
-    critic = make_critic(cfg, env)
+    norms = make_norms(cfg, env)
+    actor = make_actor(cfg, env, norms)
+    critic = make_critic(cfg, env, norms)
     loss = make_loss(cfg, actor, critic, env)
     explore = make_exploration(cfg, env)
     critic_params = loss.qvalue_network_params if cfg.algo == "td3" else loss.value_network_params
@@ -108,4 +125,5 @@ def make_agent(cfg, env: EnvBase) -> Agent:
         max_grad_norm=cfg.optim.max_grad_norm,
         exploration=explore,
         loss_every={"loss_actor": cfg.td3.policy_delay if cfg.algo == "td3" else 1},
+        norms=norms,
     )

@@ -354,3 +354,40 @@ def make_mountaincar_goal(**kwargs) -> gym.Env:
 
 def make_bitflip(n: int, max_episode_steps: int | None = None) -> gym.Env:
     return gym.wrappers.TimeLimit(BitFlipEnv(n), max_episode_steps or n)
+
+
+# --- Fetch (gymnasium-robotics, the `robotics` extra) ------------------------------------------
+def make_fetch(gym_id: str, **kwargs) -> gym.Env:
+    try:
+        import gymnasium_robotics
+    except ImportError as err:
+        raise ImportError(
+            f"task {gym_id!r} needs gymnasium-robotics: pip install -e '.[robotics]' "
+            "(it pins mujoco<3.4; mujoco 4 breaks gymnasium-robotics 1.4.2)"
+        ) from err
+    gym.register_envs(gymnasium_robotics)
+    return gym.make(gym_id, **kwargs)
+
+
+class FetchGoals(GoalFunctions):
+    """Fetch's own ``compute_reward`` (-1 unless the goal is within 5 cm, then 0); Fetch tasks
+    never terminate (50-step time limit), so relabelling changes the reward only."""
+
+    def __init__(self, gym_id: str):
+        self.gym_id = gym_id
+        self._env = None
+
+    def compute_reward(self, achieved_goal, desired_goal, td=None):
+        if self._env is None:
+            self._env = make_fetch(self.gym_id).unwrapped
+        r = self._env.compute_reward(achieved_goal.numpy(), desired_goal.numpy(), None)
+        return torch.as_tensor(r, dtype=torch.float32).reshape(*achieved_goal.shape[:-1], 1)
+
+    def compute_terminated(self, achieved_goal, desired_goal, td=None):
+        return torch.zeros(achieved_goal.shape[:-1] + (1,), dtype=torch.bool)
+
+    def is_success(self, achieved_goal, desired_goal, td=None):
+        return (achieved_goal - desired_goal).norm(dim=-1, keepdim=True) < 0.05
+
+    def __getstate__(self):  # the env handle is rebuilt on demand
+        return {"gym_id": self.gym_id, "_env": None}

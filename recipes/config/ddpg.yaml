@@ -19,6 +19,7 @@ replay:
 
 network:
   hidden: [400, 300]
+  normalize_inputs: false  # running mean/std of observation and goal (the HER paper's; Fetch needs it)
 
 optim:
   lr_actor: 1.0e-3
