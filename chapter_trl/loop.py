@@ -134,22 +134,11 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     if saved is not None:
         p = restore(saved, saved_dir, rb, agent, evaluator, convergence, env, collector)
 
-    memmap = cfg.replay.storage == "memmap"
+    memmap = cfg.replay.storage == "memmap"  # a memmap buffer is written by its own dumps()
 
     def checkpoint() -> None:
         p.wall_time_s = time.perf_counter() - start
-        state = {
-            "progress": p,
-            "agent": agent.state_dict(),
-            "buffer": None if memmap else rb.state_dict(),
-            "evaluator": evaluator.state_dict(),
-            "convergence": asdict(convergence),
-            "log": log.state_dict(),
-            "collector": collector.state_dict(),
-            "carrier": collector._carrier.clone(),  # the observation the next step starts from
-            "env": env_state(env),
-            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
-        }
+        state = snapshot(p, rb, agent, evaluator, convergence, log, env, collector, memmap)
         write_checkpoint(run_dir, p.frames, state, rb if memmap else None)
 
     start = time.perf_counter() - p.wall_time_s
@@ -271,6 +260,22 @@ def check_finite(update: int, frames: int, **tensors: torch.Tensor) -> None:
                 f"non-finite {name} at update {update} (frame {frames}): {value.flatten()[:8]}; "
                 "the run stops here and its last checkpoint is left as it was"
             )
+
+
+def snapshot(p, rb, agent, evaluator, convergence, log, env, collector, memmap: bool) -> dict:
+    """Everything ``restore`` needs to continue the run exactly where it is now."""
+    return {
+        "progress": p,
+        "agent": agent.state_dict(),
+        "buffer": None if memmap else rb.state_dict(),
+        "evaluator": evaluator.state_dict(),
+        "convergence": asdict(convergence),
+        "log": log.state_dict(),
+        "collector": collector.state_dict(),
+        "carrier": collector._carrier.clone(),  # TorchRL 0.15: the next step's input
+        "env": env_state(env),
+        "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+    }
 
 
 def restore(saved, saved_dir, rb, agent, evaluator, convergence, env, collector) -> Progress:
