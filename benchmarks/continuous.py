@@ -26,18 +26,32 @@ from chapter_trl.algos.ddpg import make_agent
 from chapter_trl.config import load_config
 from chapter_trl.loop import train
 
-# task -> (frame budget, rl-baselines3-zoo DDPG figure: mean return at those steps)
+# task -> (frame budget, peer figure at those steps: rl-baselines3-zoo DDPG mean return; for
+# FetchReach the success rate of SB3's TD3+HER in ../shared/reference/her_anchors.csv)
 TASKS = {
     "Pendulum-v1": (20_000, -152.1),
     "MountainCarContinuous-v0": (300_000, 93.5),
     "LunarLanderContinuous-v3": (300_000, 230.2),
+    "FetchReach-v4": (10_000, 1.0),
 }
 RUNS = [("ddpg", "baseline"), ("ddpg", "cp"), ("td3", "baseline"), ("td3", "cp")]
+# FetchReach: HER is the technique that matters (its goal reward is sparse), and it needs the
+# HER paper's input normalisation; `pip install -e '.[robotics]'`
+TASK_RUNS = {"FetchReach-v4": [("ddpg", "baseline"), ("ddpg", "h"), ("td3", "h")]}
+TASK_OVERRIDES = {
+    "FetchReach-v4": [
+        "network.normalize_inputs=true",
+        "network.hidden=[256,256]",
+        "collector.init_random_frames=1008",
+        "eval.every_episodes=10",
+    ]
+}
 
 
-def first_step_at(run_dir: Path, threshold: float) -> int | None:
-    """Env frames at the first 20-episode eval whose mean reached the threshold."""
-    evals = run_dir / "logs" / "scalars" / "eval" / "mean_return.csv"
+def first_step_at(run_dir: Path, threshold: float, metric: str) -> int | None:
+    """Env frames at the first 20-episode eval whose metric reached the threshold."""
+    name = "success_rate" if metric == "success" else "mean_return"
+    evals = run_dir / "logs" / "scalars" / "eval" / f"{name}.csv"
     episodes = run_dir / "logs" / "scalars" / "train" / "episode_length.csv"
     if not evals.exists():
         return None
@@ -62,6 +76,7 @@ def run(task: str, algo: str, strategy: str, seed: int, frames: int, root: Path)
             "stop_on_convergence=false",
             "logger.wandb.mode=disabled",
             "logger.progress=false",
+            *TASK_OVERRIDES.get(task, []),
         ],
     )
     s = train(cfg, make_agent, action="continuous")
@@ -72,9 +87,10 @@ def run(task: str, algo: str, strategy: str, seed: int, frames: int, root: Path)
         "seed": seed,
         "frames": s["frames"],
         "final_eval_return": s["last_eval"].get("mean_return"),
+        "final_success": s["last_eval"].get("success_rate"),
         "converged": s["converged"],
         "steps_to_convergence": s["steps_to_convergence"],
-        "first_eval_at_threshold": first_step_at(run_dir, s["threshold"]),
+        "first_eval_at_threshold": first_step_at(run_dir, s["threshold"], s["metric"]),
         "wall_time_s": s["wall_time_s"],
     }
 
@@ -90,7 +106,7 @@ def main() -> None:
 
     results = Results(args.out, key=("task", "algo", "strategy", "seed"))
     for task in args.tasks:
-        for algo, strategy in RUNS:
+        for algo, strategy in TASK_RUNS.get(task, RUNS):
             for seed in args.seeds:
                 if results.has(task=task, algo=algo, strategy=strategy, seed=seed):
                     continue
@@ -99,12 +115,14 @@ def main() -> None:
                 print(json.dumps(result), flush=True)
 
     table = {}
-    print("\nfinal 20-episode eval return, mean (min..max) over seeds;")
+    print("\nfinal 20-episode eval return (FetchReach: success rate), mean (min..max) over seeds;")
     print("frames at the first eval >= threshold")
     for task in args.tasks:
-        frames, zoo = TASKS[task]
-        print(f"{task} ({frames} frames; rl-baselines3-zoo DDPG: {zoo})")
-        for algo, strategy in RUNS:
+        frames, peer = TASKS[task]
+        fetch = task.startswith("Fetch")
+        name = "SB3 TD3+HER success" if fetch else "rl-baselines3-zoo DDPG"
+        print(f"{task} ({frames} frames; {name}: {peer})")
+        for algo, strategy in TASK_RUNS.get(task, RUNS):
             rs = [
                 r
                 for r in results.rows
@@ -113,14 +131,14 @@ def main() -> None:
             ]
             if not rs:
                 continue
-            ret = [r["final_eval_return"] for r in rs]
+            final = [r.get("final_success") if fetch else r["final_eval_return"] for r in rs]
             hit = [r["first_eval_at_threshold"] for r in rs]
-            table[f"{task}/{algo}/{strategy}"] = {"final_return": ret, "first_at_threshold": hit}
+            table[f"{task}/{algo}/{strategy}"] = {"final": final, "first_at_threshold": hit}
             print(
-                f"  {algo:>4} {strategy:<8} {statistics.mean(ret):8.1f} "
-                f"({min(ret):.1f}..{max(ret):.1f})  first at threshold: {hit}"
+                f"  {algo:>4} {strategy:<8} {statistics.mean(final):8.2f} "
+                f"({min(final):.2f}..{max(final):.2f})  first at threshold: {hit}"
             )
-    print(json.dumps({"runs": table, "zoo_ddpg": {t: TASKS[t][1] for t in args.tasks}}))
+    print(json.dumps({"runs": table, "peer": {t: TASKS[t][1] for t in args.tasks}}))
 
 
 if __name__ == "__main__":

@@ -67,22 +67,27 @@ def relabel(
     goal, reward, terminated = td.get(GOAL), nxt.get("reward"), nxt.get("terminated")
     goals = goals.to(goal.dtype).reshape(goal.shape)
     new_reward, new_term = reward_and_terminated(goal_task, nxt.get(ACHIEVED), goals, td)
-    new_reward = new_reward.reshape(reward.shape).to(reward.dtype)
-    new_term = new_term.reshape(terminated.shape).to(torch.bool)
-    if mask is not None:
-        goals = torch.where(mask.reshape(-1, *([1] * (goal.ndim - 1))), goals, goal)
-        m = mask.reshape(-1, *([1] * (reward.ndim - 1)))
-        new_reward = torch.where(m, new_reward, reward)
-        new_term = torch.where(m, new_term, terminated)
+    new_reward = new_reward.reshape(reward.shape)
+    new_term = new_term.reshape(terminated.shape)
+    # in place, through ``out=``: a sampled batch owns its tensors (gathered copies), and this
+    # is ~3x cheaper than TensorDict.set
+    if mask is None:
+        goal.copy_(goals)
+        reward.copy_(new_reward)
+        terminated.copy_(new_term)
+    else:
+        m = mask.reshape(-1, *([1] * (goal.ndim - 1)))
+        torch.where(m, goals, goal, out=goal)
+        if reward.ndim != goal.ndim:
+            m = mask.reshape(-1, *([1] * (reward.ndim - 1)))
+        torch.where(m, new_reward.to(reward.dtype), reward, out=reward)
+        torch.where(m, new_term.to(torch.bool), terminated, out=terminated)
+    nxt.get(GOAL).copy_(goal)
     truncated = nxt.get("truncated", None)
-    done = new_term if truncated is None else new_term | truncated.reshape(new_term.shape)
-    # in place: a sampled batch owns its tensors (gathered copies), and copy_ is ~3x cheaper
-    # than TensorDict.set
-    goal.copy_(goals)
-    nxt.get(GOAL).copy_(goals)
-    reward.copy_(new_reward)
-    terminated.copy_(new_term)
-    nxt.get("done").copy_(done)
+    if truncated is None:
+        nxt.get("done").copy_(terminated)
+    else:
+        torch.logical_or(terminated, truncated.reshape(terminated.shape), out=nxt.get("done"))
 
 
 def goal_steps(strategy: str, t, first, last, u):
@@ -209,34 +214,38 @@ class HindsightReplayBuffer(_Hindsight):
         # index arithmetic in numpy: ~1 us an op where torch takes ~5 us at batch 256
         slots = torch.as_tensor(info["index"]).reshape(-1).numpy()
         last = self._last[slots]
-        mask = (_uniform(slots.size) < self.relabel_fraction) & (last >= 0)
-        with data.unlock_():
-            data.set("her_relabelled", torch.from_numpy(mask))
-            if mask.any():
-                # goals for every row (a row not relabelled points at itself): a dense gather
-                # and torch.where beat boolean-mask indexing at this size
-                goal_slots = np.where(mask, self._goal_slots(slots), slots)
-                goals = self._storage._storage.get(NEXT_ACHIEVED)[torch.from_numpy(goal_slots)]
-                relabel(data, goals, self.goal_task, torch.from_numpy(mask))
+        u = _uniform(2 * slots.size)  # one draw for "relabel?", one for "which goal"
+        mask = (u[: slots.size] < self.relabel_fraction) & (last >= 0)
+        if data.is_locked:
+            data.unlock_()
+        data.set("her_relabelled", torch.from_numpy(mask))
+        if mask.any():
+            # goals for every row (a row not relabelled points at itself): a dense gather and
+            # torch.where beat boolean-mask indexing at this size
+            goal_slots = np.where(mask, self._goal_slots(slots, last, u[slots.size :]), slots)
+            goals = self._storage._storage.get(NEXT_ACHIEVED)[torch.from_numpy(goal_slots)]
+            relabel(data, goals, self.goal_task, torch.from_numpy(mask))
         return data, info
 
-    def _goal_slots(self, slots: np.ndarray) -> np.ndarray:
-        """Storage slots of the goals for the transitions in ``slots``; meaningful for those of
-        finished episodes (for the others: some valid slot, to be ignored)."""
+    def _goal_slots(self, slots: np.ndarray, last: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Storage slots of the goals for the transitions in ``slots`` (``last``: their episodes'
+        last positions, ``u``: uniform draws); meaningful for those of finished episodes (for the
+        others: some valid slot, to be ignored)."""
         if self.strategy == "random":
-            return (_uniform(slots.size) * len(self._storage)).astype(np.int64)
+            return (u * len(self._storage)).astype(np.int64)
         s, cap, n = self.n_envs, self._capacity, self._n_written
         # global write position of each slot: slots at/after the cursor are one lap older
-        pos = (n // cap - (slots >= n % cap)) * cap + slots
-        last = self._last[slots]
+        pos = slots + cap * (n // cap - (slots >= n % cap))
         last = np.where(last >= 0, last, pos)  # running episode: its latest step, ignored
-        # first usable step of the episode: the oldest still stored, on the episode's stride
+        if self.strategy == "final":
+            return last % cap
+        if self.strategy == "future":  # forward from a stored step: never past the cursor
+            return (pos + s * goal_steps("future", 0, None, (last - pos) // s, u)) % cap
+        # episode: from the oldest step still stored, on the episode's stride
         oldest = max(0, n - cap)
         first = self._first[slots]
         first = np.where(first < oldest, first + (oldest - first + s - 1) // s * s, first)
-        t = goal_steps(
-            self.strategy, (pos - first) // s, 0 * first, (last - first) // s, _uniform(slots.size)
-        )
+        t = goal_steps(self.strategy, (pos - first) // s, 0, (last - first) // s, u)
         return (first + t * s) % cap
 
     # --- checkpointing -------------------------------------------------------------------------
