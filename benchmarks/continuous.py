@@ -35,17 +35,10 @@ TASKS = {
     "FetchReach-v4": (10_000, 1.0),
 }
 RUNS = [("ddpg", "baseline"), ("ddpg", "cp"), ("td3", "baseline"), ("td3", "cp")]
-# FetchReach: HER is the technique that matters (its goal reward is sparse), and it needs the
-# HER paper's input normalisation; `pip install -e '.[robotics]'`
+# FetchReach: HER is the technique that matters (its goal reward is sparse); its hyperparameters
+# (the HER paper's input normalisation) come from recipes/tuned/ddpg/FetchReach-v4.yaml;
+# `pip install -e '.[robotics]'`
 TASK_RUNS = {"FetchReach-v4": [("ddpg", "baseline"), ("ddpg", "h"), ("td3", "h")]}
-TASK_OVERRIDES = {
-    "FetchReach-v4": [
-        "network.normalize_inputs=true",
-        "network.hidden=[256,256]",
-        "collector.init_random_frames=1008",
-        "eval.every_episodes=10",
-    ]
-}
 
 
 def first_step_at(run_dir: Path, threshold: float, metric: str) -> int | None:
@@ -76,7 +69,6 @@ def run(task: str, algo: str, strategy: str, seed: int, frames: int, root: Path)
             "stop_on_convergence=false",
             "logger.wandb.mode=disabled",
             "logger.progress=false",
-            *TASK_OVERRIDES.get(task, []),
         ],
     )
     s = train(cfg, make_agent, action="continuous")

@@ -16,12 +16,78 @@ class ConfigError(ValueError):
     """A config value that cannot work; the message names the key, the value and what is allowed."""
 
 
+TUNED_DIR = CONFIG_DIR.parent / "tuned"
+
+
 def load_config(name: str, overrides: list[str] = ()) -> DictConfig:
-    """Compose ``recipes/config/<name>.yaml`` with command-line style ``key=value`` overrides."""
+    """Compose ``recipes/config/<name>.yaml`` with command-line style ``key=value`` overrides,
+    and the task's tuned hyperparameters under them (see ``tuned_overrides``)."""
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name=name, overrides=list(overrides))
+        cfg = compose(config_name=name, overrides=list(overrides))
+        tuned = tuned_overrides(name, cfg)
+        return compose(config_name=name, overrides=[*tuned, *overrides]) if tuned else cfg
+
+
+def with_tuned(name: str, cfg: DictConfig) -> DictConfig:
+    """``load_config``'s tuned step for a config hydra.main composed (inside the app)."""
+    from hydra import compose
+    from hydra.core.hydra_config import HydraConfig
+
+    tuned = tuned_overrides(name, cfg)
+    if not tuned:
+        return cfg
+    return compose(config_name=name, overrides=[*tuned, *HydraConfig.get().overrides.task])
+
+
+def tuned_file(name: str, cfg: DictConfig) -> Path | None:
+    """The tuned hyperparameters ``cfg.tuned`` selects for recipe ``name``: ``auto`` picks
+    ``recipes/tuned/<name>/<task>.yaml`` (a goal task falls back on its base task's file) when
+    there is one, as rl-baselines3-zoo keeps hyperparameters per env; ``none`` picks none; any
+    other value names a file there."""
+    folder = TUNED_DIR / name
+    if cfg.tuned == "none":
+        return None
+    if cfg.tuned != "auto":
+        path = folder / f"{cfg.tuned}.yaml"
+        known = sorted(p.stem for p in folder.glob("*.yaml"))
+        _require(path.exists(), "tuned", cfg.tuned, f"auto, none or one of {', '.join(known)}")
+        return path
+    for task in (cfg.task, cfg.task.removesuffix("-goal")):
+        if (folder / f"{task}.yaml").exists():
+            return folder / f"{task}.yaml"
+    return None
+
+
+def tuned_overrides(name: str, cfg: DictConfig) -> list[str]:
+    """The tuned file as ``key=value`` overrides, to go before the user's (which then win), plus
+    ``tuned=<file>`` so the run's saved config says which file it used."""
+    path = tuned_file(name, cfg)
+    if path is None:
+        return []
+    flat = flatten(OmegaConf.to_container(OmegaConf.load(path), resolve=True))
+    values = [f"{key}={_override_value(value)}" for key, value in flat.items()]
+    return [*values, f"tuned={path.stem}"]
+
+
+def flatten(tree: dict, prefix: str = "") -> dict:
+    """{"a": {"b": 1}} -> {"a.b": 1}: config keys as they are written on the command line."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out |= flatten(value, f"{prefix}{key}.")
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _override_value(value) -> str:
+    if isinstance(value, list):
+        return "[" + ",".join(_override_value(v) for v in value) + "]"
+    if isinstance(value, bool):
+        return str(value).lower()
+    return "null" if value is None else str(value)
 
 
 def _require(ok: bool, key: str, value, allowed: str) -> None:

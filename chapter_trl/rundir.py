@@ -8,7 +8,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.checkpoint import has_checkpoint
-from chapter_trl.config import ConfigError
+from chapter_trl.config import ConfigError, flatten
 
 # keys that may differ between a run and its resumption
 RESUME_FREE_KEYS = ("resume", "run_dir", "logger.progress")
@@ -46,20 +46,9 @@ def resolve_run_dir(cfg: DictConfig) -> tuple[Path, bool]:
     return path, False
 
 
-def _flat(d, prefix=""):
-    out = {}
-    for key, value in d.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(_flat(value, name + "."))
-        else:
-            out[name] = value
-    return out
-
-
 def _refuse_changed_config(cfg: DictConfig, path: Path) -> None:
-    saved = _flat(OmegaConf.to_container(OmegaConf.load(path / "config.yaml"), resolve=True))
-    now = _flat(OmegaConf.to_container(cfg, resolve=True))
+    saved = flatten(OmegaConf.to_container(OmegaConf.load(path / "config.yaml"), resolve=True))
+    now = flatten(OmegaConf.to_container(cfg, resolve=True))
     changed = [
         f"  {key}: {saved.get(key)!r} -> {now.get(key)!r}"
         for key in sorted(set(saved) | set(now))

@@ -1,0 +1,51 @@
+"""Per-task tuned hyperparameters (recipes/tuned/<recipe>/<task>.yaml): picked by ``tuned=auto``,
+under the command line, off with ``tuned=none``."""
+
+import pytest
+from omegaconf import OmegaConf
+
+from chapter_trl.config import TUNED_DIR, ConfigError, flatten, load_config
+
+
+def tuned_values(recipe, task):
+    return flatten(OmegaConf.to_container(OmegaConf.load(TUNED_DIR / recipe / f"{task}.yaml")))
+
+
+def value(cfg, key):
+    return OmegaConf.select(cfg, key)
+
+
+@pytest.mark.parametrize(
+    "recipe,task,file",
+    [
+        ("ddpg", "FetchReach-v4", "FetchReach-v4"),
+        ("dqn", "MountainCar-v0", "MountainCar-v0"),
+        ("dqn", "MountainCar-v0-goal", "MountainCar-v0"),  # a goal task shares its base's
+    ],
+)
+def test_auto_applies_the_tasks_file(recipe, task, file):
+    cfg = load_config(recipe, [f"task={task}"])
+    assert cfg.tuned == file
+    for key, expected in tuned_values(recipe, file).items():
+        assert value(cfg, key) == expected, key
+
+
+def test_command_line_wins_over_the_tuned_file():
+    key, tuned = next(iter(tuned_values("dqn", "MountainCar-v0").items()))
+    other = 12345 if not isinstance(tuned, list) else [7]
+    cfg = load_config("dqn", ["task=MountainCar-v0", f"{key}={other}".replace(" ", "")])
+    assert value(cfg, key) == other
+    assert cfg.tuned == "MountainCar-v0"
+
+
+def test_none_and_tasks_without_a_file_keep_the_recipe_defaults():
+    plain = load_config("dqn", ["task=MountainCar-v0", "tuned=none"])
+    default = load_config("dqn", ["task=CartPole-v1"])
+    assert default.tuned == "auto"
+    for key in tuned_values("dqn", "MountainCar-v0"):
+        assert value(plain, key) == value(default, key), key
+
+
+def test_unknown_tuned_file_is_refused_naming_the_choices():
+    with pytest.raises(ConfigError, match=r"tuned='nope'.*auto, none or one of .*MountainCar-v0"):
+        load_config("dqn", ["tuned=nope"])
