@@ -7,6 +7,7 @@ the same command resumes an interrupted sweep or extends it with more n or seeds
 
     python benchmarks/bitflip.py                                # n = 10..50, 3 seeds
     python benchmarks/bitflip.py --ns 10 20 --seeds 0 1 2       # a part of it
+    python benchmarks/bitflip.py --ns 40 50 --methods DQN+HER   # HER first: plain DQN is slow
 
 The last line of output is one JSON object with the table's figures.
 """
@@ -19,7 +20,7 @@ import statistics
 from pathlib import Path
 
 import torch
-from results import Results
+from results import RESUMABLE, Results, exit_if_stopped
 
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.config import load_config
@@ -47,9 +48,11 @@ def run(n: int, strategy: str, seed: int, frames: int, run_root: Path) -> dict:
             "eval.every_episodes=50",
             "logger.wandb.mode=disabled",
             "logger.progress=false",
+            *RESUMABLE,
         ],
     )
     s = train(cfg, make_agent, action="discrete")
+    exit_if_stopped(s)
     success = s["confirm_mean"] if s["converged"] else (s["success_rate"] or 0.0)
     return {
         "n": n,
@@ -68,6 +71,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--ns", type=int, nargs="+", default=[10, 20, 30, 40, 50])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--methods", nargs="+", default=list(STRATEGIES), choices=list(STRATEGIES))
     parser.add_argument("--frames-per-bit", type=int, default=2500)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bitflip.jsonl"))
     parser.add_argument("--runs", type=Path, default=Path("runs/bitflip"))
@@ -76,7 +80,8 @@ def main() -> None:
 
     results = Results(args.out, key=("n", "strategy", "seed", "budget_frames"))
     for n in args.ns:
-        for name, strategy in STRATEGIES.items():
+        for name in args.methods:
+            strategy = STRATEGIES[name]
             for seed in args.seeds:
                 frames = args.frames_per_bit * n
                 if results.has(n=n, strategy=strategy, seed=seed, budget_frames=frames):
@@ -102,15 +107,19 @@ def main() -> None:
                 for r in results.rows
                 if (r["n"], r["strategy"], r["budget_frames"]) == key and r["seed"] in args.seeds
             ]
-            row[name] = {
-                "mean": statistics.mean(rs),
-                "min": min(rs),
-                "max": max(rs),
-                "runs": len(rs),
-            }
+            if rs:
+                row[name] = {
+                    "mean": statistics.mean(rs),
+                    "min": min(rs),
+                    "max": max(rs),
+                    "runs": len(rs),
+                }
         table[n] = row
         cells = [
-            f"{c['mean']:.2f} ({c['min']:.2f}-{c['max']:.2f}) x{c['runs']}" for c in row.values()
+            f"{c['mean']:.2f} ({c['min']:.2f}-{c['max']:.2f}) x{c['runs']}"
+            if (c := row.get(name))
+            else "-"
+            for name in STRATEGIES
         ]
         print(f"{n:>4} {frames:>8}" + "".join(f"{c:>26}" for c in cells))
     print(json.dumps({"frames_per_bit": args.frames_per_bit, "success": table}))

@@ -20,7 +20,7 @@ import statistics
 from pathlib import Path
 
 import torch
-from results import Results
+from results import RESUMABLE, Results, exit_if_stopped
 
 from chapter_trl.algos.ddpg import make_agent
 from chapter_trl.config import load_config
@@ -69,9 +69,11 @@ def run(task: str, algo: str, strategy: str, seed: int, frames: int, root: Path)
             "stop_on_convergence=false",
             "logger.wandb.mode=disabled",
             "logger.progress=false",
+            *RESUMABLE,
         ],
     )
     s = train(cfg, make_agent, action="continuous")
+    exit_if_stopped(s)
     return {
         "task": task,
         "algo": algo,

@@ -21,3 +21,17 @@ class Results:
         self.rows.append(row)
         with open(self.path, "a") as f:  # a killed sweep keeps every finished run
             f.write(json.dumps(row) + "\n")
+
+
+# overrides every sweep run gets: a run stopped by SIGTERM/SIGINT continues from its checkpoint
+# when the sweep is started again
+RESUMABLE = ["resume=auto"]
+
+
+def exit_if_stopped(summary: dict) -> None:
+    """A run stopped by a signal is not a result: end the sweep without recording it."""
+    if summary["stopped_early"]:
+        raise SystemExit(
+            f"stopped at {summary['frames']} frames; not recorded. The same command resumes "
+            f"this run from {summary['run_dir']}"
+        )

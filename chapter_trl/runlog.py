@@ -52,11 +52,11 @@ class RunLogger:
         resume: dict | None = None,
     ):
         """``resume``: a ``state_dict()`` of the run being continued. Rows written after it (by a
-        process that died before its next checkpoint) are cut off, so none is repeated."""
+        process that died before its next checkpoint) are cut off, so none is repeated; a fresh
+        run empties the CSVs a killed attempt left in its folder (TorchRL's CSVLogger appends)."""
         self.run_dir = run_dir
         self.csv_dir = run_dir / "logs" / "scalars"
-        if resume is not None:
-            self._truncate_csvs(resume["csv_sizes"])
+        self._truncate_csvs(resume["csv_sizes"] if resume is not None else {})
         self.loggers = [CSVLogger(exp_name="logs", log_dir=str(run_dir))]
         self.wandb_id = resume.get("wandb_id") if resume else None
         if wandb_mode != "disabled":

@@ -39,6 +39,17 @@ def test_short_run_writes_everything_and_records_no_convergence(dqn_cfg, tmp_pat
         assert (scalars / "train" / f"{name}.csv").exists(), name
 
 
+def test_fresh_run_drops_the_rows_a_killed_attempt_left(dqn_cfg, tmp_path):
+    """A run killed before its first checkpoint leaves CSVs; running again into that folder
+    starts them afresh (TorchRL's CSVLogger would append to them)."""
+    stale = tmp_path / "run" / "logs" / "scalars" / "train" / "episode_return.csv"
+    stale.parent.mkdir(parents=True)
+    stale.write_text("1,-999.0\n2,-999.0\n")
+    cfg = dqn_cfg("total_frames=400", "collector.init_random_frames=400", "task=MountainCar-v0")
+    train(cfg, make_agent, action="discrete")
+    assert _rows(stale) == [["1", "-200.0"], ["2", "-200.0"]]
+
+
 def test_wandb_offline_run_lands_in_run_folder(dqn_cfg, tmp_path):
     cfg = dqn_cfg(
         "total_frames=300", "collector.init_random_frames=200", "logger.wandb.mode=offline"
