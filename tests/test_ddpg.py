@@ -162,14 +162,8 @@ def test_normalisers_are_shared_by_actor_critic_and_targets_and_saved(ddpg_cfg):
 @pytest.mark.slow
 def test_ddpg_her_solves_fetch_reach(ddpg_cfg):
     pytest.importorskip("gymnasium_robotics")
-    cfg = ddpg_cfg(
-        "task=FetchReach-v4",
-        "replay.strategy=h",
-        "network.normalize_inputs=true",
-        "network.hidden=[256,256]",
-        "total_frames=10000",
-        "collector.init_random_frames=1008",
-        "eval.every_episodes=10",
-    )
+    # recipes/tuned/ddpg/FetchReach-v4.yaml: input normalisation, [256, 256], 10k frames
+    cfg = ddpg_cfg("task=FetchReach-v4", "replay.strategy=h")
+    assert cfg.tuned == "FetchReach-v4" and cfg.network.normalize_inputs
     summary = train(cfg, ddpg.make_agent, action="continuous")
     assert summary["converged"] and summary["confirm_mean"] >= 0.9
