@@ -1,12 +1,14 @@
 """DDPG and TD3 on the continuous tasks, beside rl-baselines3-zoo's published figures.
 
-Each (task, algo, strategy, seed) is one `recipes/ddpg.py` run with the task's frame budget; it
-runs the whole budget (no early stop) so the final eval return is comparable with the zoo's.
+Each (task, algo, strategy, seed) is one `recipes/ddpg.py` run with the task's frame budget (or
+`--frames`); it runs the whole budget (no early stop) so the final eval return is comparable with
+the zoo's.
 Results append to a JSON-lines file and finished runs are skipped: the same command resumes or
 extends the sweep.
 
     python benchmarks/continuous.py                                   # every task, 3 seeds
     python benchmarks/continuous.py --tasks Pendulum-v1 --seeds 0 1 2
+    python benchmarks/continuous.py --tasks LunarLanderContinuous-v3 --seeds 0 --frames 50000
 
 The last line of output is one JSON object with the table's figures.
 """
@@ -56,7 +58,7 @@ def first_step_at(run_dir: Path, threshold: float, metric: str) -> int | None:
 
 
 def run(task: str, algo: str, strategy: str, seed: int, frames: int, root: Path) -> dict:
-    run_dir = root / f"{task}-{algo}-{strategy}-s{seed}"
+    run_dir = root / f"{task}-{algo}-{strategy}-s{seed}-f{frames}"
     cfg = load_config(
         "ddpg",
         [
@@ -79,6 +81,7 @@ def run(task: str, algo: str, strategy: str, seed: int, frames: int, root: Path)
         "algo": algo,
         "strategy": strategy,
         "seed": seed,
+        "budget_frames": frames,
         "frames": s["frames"],
         "final_eval_return": s["last_eval"].get("mean_return"),
         "final_success": s["last_eval"].get("success_rate"),
@@ -93,18 +96,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument(
+        "--frames", type=int, default=None, help="one budget for every task (default: each task's)"
+    )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/continuous.jsonl"))
     parser.add_argument("--runs", type=Path, default=Path("runs/continuous"))
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    results = Results(args.out, key=("task", "algo", "strategy", "seed"))
+    results = Results(args.out, key=("task", "algo", "strategy", "seed", "budget_frames"))
     for task in args.tasks:
         for algo, strategy in TASK_RUNS.get(task, RUNS):
             for seed in args.seeds:
-                if results.has(task=task, algo=algo, strategy=strategy, seed=seed):
+                frames = args.frames or TASKS[task][0]
+                if results.has(
+                    task=task, algo=algo, strategy=strategy, seed=seed, budget_frames=frames
+                ):
                     continue
-                result = run(task, algo, strategy, seed, TASKS[task][0], args.runs)
+                result = run(task, algo, strategy, seed, frames, args.runs)
                 results.add(result)
                 print(json.dumps(result), flush=True)
 
@@ -112,7 +121,8 @@ def main() -> None:
     print("\nfinal 20-episode eval return (FetchReach: success rate), mean (min..max) over seeds;")
     print("frames at the first eval >= threshold")
     for task in args.tasks:
-        frames, peer = TASKS[task]
+        peer = TASKS[task][1]
+        frames = args.frames or TASKS[task][0]
         fetch = task.startswith("Fetch")
         name = "SB3 TD3+HER success" if fetch else "rl-baselines3-zoo DDPG"
         print(f"{task} ({frames} frames; {name}: {peer})")
@@ -120,7 +130,8 @@ def main() -> None:
             rs = [
                 r
                 for r in results.rows
-                if (r["task"], r["algo"], r["strategy"]) == (task, algo, strategy)
+                if (r["task"], r["algo"], r["strategy"], r["budget_frames"])
+                == (task, algo, strategy, frames)
                 and r["seed"] in args.seeds
             ]
             if not rs:
