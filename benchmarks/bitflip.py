@@ -73,6 +73,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=list(STRATEGIES), choices=list(STRATEGIES))
     parser.add_argument("--frames-per-bit", type=int, default=2500)
+    parser.add_argument("--report", action="store_true", help="print the table; run nothing")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bitflip.jsonl"))
     parser.add_argument("--runs", type=Path, default=Path("runs/bitflip"))
     args = parser.parse_args()
@@ -85,6 +86,8 @@ def main() -> None:
             for seed in args.seeds:
                 frames = args.frames_per_bit * n
                 if results.has(n=n, strategy=strategy, seed=seed, budget_frames=frames):
+                    continue
+                if args.report:
                     continue
                 result = run(n, strategy, seed, frames, args.runs)
                 results.add(result)

@@ -99,6 +99,7 @@ def main() -> None:
     parser.add_argument(
         "--frames", type=int, default=None, help="one budget for every task (default: each task's)"
     )
+    parser.add_argument("--report", action="store_true", help="print the table; run nothing")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/continuous.jsonl"))
     parser.add_argument("--runs", type=Path, default=Path("runs/continuous"))
     args = parser.parse_args()
@@ -112,6 +113,8 @@ def main() -> None:
                 if results.has(
                     task=task, algo=algo, strategy=strategy, seed=seed, budget_frames=frames
                 ):
+                    continue
+                if args.report:
                     continue
                 result = run(task, algo, strategy, seed, frames, args.runs)
                 results.add(result)
