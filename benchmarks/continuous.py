@@ -142,10 +142,13 @@ def main() -> None:
             final = [r.get("final_success") if fetch else r["final_eval_return"] for r in rs]
             hit = [r["first_eval_at_threshold"] for r in rs]
             table[f"{task}/{algo}/{strategy}"] = {"final": final, "first_at_threshold": hit}
-            print(
-                f"  {algo:>4} {strategy:<8} {statistics.mean(final):8.2f} "
-                f"({min(final):.2f}..{max(final):.2f})  first at threshold: {hit}"
+            done = [v for v in final if v is not None]  # None: the budget ended before any eval
+            summary = (
+                f"{statistics.mean(done):8.2f} ({min(done):.2f}..{max(done):.2f})"
+                if done
+                else "no eval"
             )
+            print(f"  {algo:>4} {strategy:<8} {summary}  first at threshold: {hit}")
     print(json.dumps({"runs": table, "peer": {t: TASKS[t][1] for t in args.tasks}}))
 
 
