@@ -85,9 +85,8 @@ def main() -> None:
             strategy = STRATEGIES[name]
             for seed in args.seeds:
                 frames = args.frames_per_bit * n
-                if results.has(n=n, strategy=strategy, seed=seed, budget_frames=frames):
-                    continue
-                if args.report:
+                done = results.has(n=n, strategy=strategy, seed=seed, budget_frames=frames)
+                if done or args.report:
                     continue
                 result = run(n, strategy, seed, frames, args.runs)
                 results.add(result)

@@ -105,16 +105,18 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
+    def budget(task: str) -> int:
+        return args.frames or TASKS[task][0]
+
     results = Results(args.out, key=("task", "algo", "strategy", "seed", "budget_frames"))
     for task in args.tasks:
         for algo, strategy in TASK_RUNS.get(task, RUNS):
             for seed in args.seeds:
-                frames = args.frames or TASKS[task][0]
-                if results.has(
+                frames = budget(task)
+                done = results.has(
                     task=task, algo=algo, strategy=strategy, seed=seed, budget_frames=frames
-                ):
-                    continue
-                if args.report:
+                )
+                if done or args.report:
                     continue
                 result = run(task, algo, strategy, seed, frames, args.runs)
                 results.add(result)
@@ -125,7 +127,7 @@ def main() -> None:
     print("frames at the first eval >= threshold")
     for task in args.tasks:
         peer = TASKS[task][1]
-        frames = args.frames or TASKS[task][0]
+        frames = budget(task)
         fetch = task.startswith("Fetch")
         name = "SB3 TD3+HER success" if fetch else "rl-baselines3-zoo DDPG"
         print(f"{task} ({frames} frames; {name}: {peer})")

@@ -26,19 +26,25 @@ def load_config(name: str, overrides: list[str] = ()) -> DictConfig:
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name=name, overrides=list(overrides))
-        tuned = tuned_overrides(name, cfg)
-        return compose(config_name=name, overrides=[*tuned, *overrides]) if tuned else cfg
+        return _recompose_with_tuned(name, cfg, overrides)
 
 
 def with_tuned(name: str, cfg: DictConfig) -> DictConfig:
     """``load_config``'s tuned step for a config hydra.main composed (inside the app)."""
-    from hydra import compose
     from hydra.core.hydra_config import HydraConfig
+
+    return _recompose_with_tuned(name, cfg, HydraConfig.get().overrides.task)
+
+
+def _recompose_with_tuned(name: str, cfg: DictConfig, overrides) -> DictConfig:
+    """``cfg`` (composed from ``overrides``) composed again with its tuned file's values before
+    ``overrides``, so the user's still win; ``cfg`` itself when there is no tuned file."""
+    from hydra import compose
 
     tuned = tuned_overrides(name, cfg)
     if not tuned:
         return cfg
-    return compose(config_name=name, overrides=[*tuned, *HydraConfig.get().overrides.task])
+    return compose(config_name=name, overrides=[*tuned, *overrides])
 
 
 def tuned_file(name: str, cfg: DictConfig) -> Path | None:

@@ -240,7 +240,7 @@ class HindsightReplayBuffer(_Hindsight):
         if self.strategy == "final":
             return last % cap
         if self.strategy == "future":  # forward from a stored step: never past the cursor
-            return (pos + s * goal_steps("future", 0, None, (last - pos) // s, u)) % cap
+            return (pos + s * goal_steps("future", 0, 0, (last - pos) // s, u)) % cap
         # episode: from the oldest step still stored, on the episode's stride
         oldest = max(0, n - cap)
         first = self._first[slots]
