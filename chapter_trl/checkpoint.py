@@ -15,7 +15,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import pickle
 import shutil
 from pathlib import Path
 from typing import Any
@@ -107,20 +106,3 @@ def read_checkpoint(run_dir: Path) -> tuple[dict[str, Any], Path]:
             f"checkpoint {path} cannot be read ({err}); it was left as is"
         ) from err
     return state, folder
-
-
-# --- the environment the collector is stepping ---------------------------------------------------
-def env_state(env) -> bytes | None:
-    """The gymnasium env under a TorchRL GymWrapper, pickled (classic control, BitFlip and the goal
-    wrappers pickle; Box2D's LunarLander does not: None, and a resumed run resets that env)."""
-    try:
-        return pickle.dumps(env.base_env._env)
-    except Exception:  # noqa: BLE001
-        return None
-
-
-def restore_env(env, state: bytes | None) -> bool:
-    if state is None:
-        return False
-    env.base_env._env = pickle.loads(state)
-    return True

@@ -12,6 +12,9 @@ from chapter_trl.tasks import get_task
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
 
 
+MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
+
+
 class ConfigError(ValueError):
     """A config value that cannot work; the message names the key, the value and what is allowed."""
 
@@ -117,6 +120,14 @@ def validate(cfg: DictConfig, action: str) -> None:
         cfg.collector.frames_per_batch,
         "a positive integer",
     )
+    n_envs = cfg.collector.n_envs
+    _require(isinstance(n_envs, int) and n_envs >= 1, "collector.n_envs", n_envs, ">= 1")
+    _require(
+        cfg.collector.frames_per_batch % n_envs == 0,
+        "collector.frames_per_batch",
+        cfg.collector.frames_per_batch,
+        f"a multiple of collector.n_envs={n_envs}",
+    )
     _require(
         cfg.collector.init_random_frames >= 0,
         "collector.init_random_frames",
@@ -128,6 +139,19 @@ def validate(cfg: DictConfig, action: str) -> None:
         if key in cfg.optim:
             _require(cfg.optim[key] > 0, f"optim.{key}", cfg.optim[key], "> 0")
     _require(0 < cfg.loss.gamma <= 1, "loss.gamma", cfg.loss.gamma, "in (0, 1]")
+    precision = cfg.loss.matmul_precision
+    _require(
+        precision in MATMUL_PRECISIONS,
+        "loss.matmul_precision",
+        precision,
+        f"one of {', '.join(MATMUL_PRECISIONS)}",
+    )
+    _require(
+        precision != "bfloat16" or cfg.loss.lean,
+        "loss.matmul_precision",
+        precision,
+        "float32 or auto with loss.lean=false (TorchRL's own losses run in float32)",
+    )
     _require(cfg.replay.capacity > 0, "replay.capacity", cfg.replay.capacity, "a positive integer")
     _require(
         0 < cfg.replay.batch_size <= cfg.replay.capacity,

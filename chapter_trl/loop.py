@@ -17,13 +17,13 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 from omegaconf import DictConfig
-from torchrl.collectors import Collector
 from tqdm import tqdm
 
 from chapter_trl.algos.base import Agent
-from chapter_trl.checkpoint import env_state, read_checkpoint, restore_env, write_checkpoint
+from chapter_trl.checkpoint import read_checkpoint, write_checkpoint
+from chapter_trl.collector import NOT_STORED, EnvCollector
 from chapter_trl.config import to_yaml, validate
-from chapter_trl.envs import make_env
+from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.evaluation import Convergence, Evaluator
 from chapter_trl.replay import make_replay_buffer, parse_strategy
 from chapter_trl.rundir import resolve_run_dir
@@ -52,11 +52,12 @@ def build_replay_buffer(cfg: DictConfig, task):
         beta_final=r.beta_final,
         beta_steps=r.beta_steps or expected_updates(cfg),
         eps=r.eps,
-        n_latest=r.n_latest,
+        n_latest=r.n_latest * cfg.collector.n_envs,  # the newest of each env
         her_strategy=r.her_strategy,
         her_k=r.her_k,
         her_mode=r.her_mode,
         goal_task=task.goal_functions,
+        n_envs=cfg.collector.n_envs,
         storage=r.storage,
         device=cfg.device,
     )
@@ -106,7 +107,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
 
-    env = make_env(task, cfg.seed, cfg.device)
+    env = make_env(task, cfg.seed, cfg.device)  # TorchRL's view of the task: its specs
     agent = make_agent(cfg, env)
     run_dir.mkdir(parents=True, exist_ok=True)
     if not resuming:
@@ -120,25 +121,26 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     )
     evaluator = Evaluator(task, agent.greedy, seed=cfg.seed + 10_000)
     convergence = Convergence(task.threshold)
-    collector = Collector(
-        env,
+    collector = EnvCollector(
+        lambda: make_gym_env(task),
         agent.policy,
+        lambda n: env.action_spec.rand((n,)),
         frames_per_batch=cfg.collector.frames_per_batch,
         total_frames=cfg.total_frames,
         init_random_frames=cfg.collector.init_random_frames,
+        n_envs=cfg.collector.n_envs,
+        seed=cfg.seed,
         device=cfg.device,
-        auto_register_policy_transforms=False,
-        track_traj_ids=False,  # unused here; it would also be stored with every transition
     )
     p = Progress(next_eval=cfg.eval.every_episodes, next_checkpoint=cfg.checkpoint.every_frames)
     if saved is not None:
-        p = restore(saved, saved_dir, rb, agent, evaluator, convergence, env, collector)
+        p = restore(saved, saved_dir, rb, agent, evaluator, convergence, collector)
 
     memmap = cfg.replay.storage == "memmap"  # a memmap buffer is written by its own dumps()
 
     def checkpoint() -> None:
         p.wall_time_s = time.perf_counter() - start
-        state = snapshot(p, rb, agent, evaluator, convergence, log, env, collector, memmap)
+        state = snapshot(p, rb, agent, evaluator, convergence, log, collector, memmap)
         write_checkpoint(run_dir, p.frames, state, rb if memmap else None)
 
     start = time.perf_counter() - p.wall_time_s
@@ -148,7 +150,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         # 1. store what was collected
         data = data.reshape(-1)
         agent.observe(data)
-        rb.extend(data)
+        rb.extend(data.exclude(*NOT_STORED))
         p.frames += data.numel()
         agent.explore_step(data.numel())
         done = data["next", "done"].reshape(-1)
@@ -253,7 +255,10 @@ class StopRequest:
 
 
 def check_finite(update: int, frames: int, **tensors: torch.Tensor) -> None:
-    """Stop on NaN/inf before it reaches the buffer's priorities or a checkpoint."""
+    """Stop on NaN/inf before it reaches the buffer's priorities or a checkpoint. One sum of
+    everything is checked (a NaN or inf anywhere makes it non-finite); only then each tensor."""
+    if math.isfinite(sum(float(value.sum()) for value in tensors.values())):
+        return
     for name, value in tensors.items():
         if not torch.isfinite(value).all():
             raise FloatingPointError(
@@ -262,7 +267,7 @@ def check_finite(update: int, frames: int, **tensors: torch.Tensor) -> None:
             )
 
 
-def snapshot(p, rb, agent, evaluator, convergence, log, env, collector, memmap: bool) -> dict:
+def snapshot(p, rb, agent, evaluator, convergence, log, collector, memmap: bool) -> dict:
     """Everything ``restore`` needs to continue the run exactly where it is now."""
     return {
         "progress": p,
@@ -271,14 +276,12 @@ def snapshot(p, rb, agent, evaluator, convergence, log, env, collector, memmap: 
         "evaluator": evaluator.state_dict(),
         "convergence": asdict(convergence),
         "log": log.state_dict(),
-        "collector": collector.state_dict(),
-        "carrier": collector._carrier.clone(),  # TorchRL 0.15: the next step's input
-        "env": env_state(env),
+        "collector": collector.state_dict(),  # with the envs mid-episode
         "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
     }
 
 
-def restore(saved, saved_dir, rb, agent, evaluator, convergence, env, collector) -> Progress:
+def restore(saved, saved_dir, rb, agent, evaluator, convergence, collector) -> Progress:
     """Put every component back in the state ``saved`` recorded; returns the loop's counters."""
     if saved["buffer"] is None:
         rb.loads(saved_dir / "buffer")
@@ -288,9 +291,7 @@ def restore(saved, saved_dir, rb, agent, evaluator, convergence, env, collector)
     evaluator.load_state_dict(saved["evaluator"])
     for key, value in saved["convergence"].items():
         setattr(convergence, key, value)
-    collector.load_state_dict(saved["collector"], strict=False)
-    if restore_env(env, saved["env"]):
-        collector._carrier = saved["carrier"]  # TorchRL 0.15 keeps the next step's input here
+    collector.load_state_dict(saved["collector"])
     torch.set_rng_state(saved["rng"]["torch"])
     np.random.set_state(saved["rng"]["numpy"])
     return saved["progress"]

@@ -101,13 +101,15 @@ def test_dqn_refuses_a_continuous_task(dqn_cfg):
         train(dqn_cfg("task=Pendulum-v1"), make_agent, action="discrete")
 
 
+@pytest.mark.parametrize("n_envs", [1, 4])
 @pytest.mark.parametrize("strategy", ["baseline", "c", "p", "cp", "h", "ch", "ph", "chp"])
-def test_ddpg_trains_with_every_strategy(ddpg_cfg, strategy):
+def test_ddpg_trains_with_every_strategy(ddpg_cfg, strategy, n_envs):
     # H strategies need goals: the goal version of Pendulum
     task = "Pendulum-v1-goal" if "h" in strategy else "Pendulum-v1"
     cfg = ddpg_cfg(
         f"task={task}",
         f"replay.strategy={strategy}",
+        f"collector.n_envs={n_envs}",
         "total_frames=1200",
         "collector.init_random_frames=800",
         "network.hidden=[64,64]",

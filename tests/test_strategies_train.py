@@ -9,12 +9,14 @@ from chapter_trl.replay import STRATEGIES
 from chapter_trl.tasks import get_task
 
 
+@pytest.mark.parametrize("n_envs", [1, 4])
 @pytest.mark.parametrize("strategy", STRATEGIES)
-def test_strategy_trains_dqn(strategy, dqn_cfg, monkeypatch):
+def test_strategy_trains_dqn(strategy, n_envs, dqn_cfg, monkeypatch):
     task = "BitFlip-8" if "h" in strategy else "CartPole-v1"
     cfg = dqn_cfg(
         f"task={task}",
         f"replay.strategy={strategy}",
+        f"collector.n_envs={n_envs}",
         "total_frames=3000",
         "collector.init_random_frames=512",
         "stop_on_convergence=false",

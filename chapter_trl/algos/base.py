@@ -69,16 +69,86 @@ class ConcatMLP(MLP):
         super().__init__(*args, **kwargs)
         self._norms = list(norms)  # plain attribute: not parameters, not buffers (see RunningNorm)
 
-    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+    def prepare(self, *inputs: torch.Tensor) -> torch.Tensor:
+        """The first layer's input: the inputs as floats, normalised, joined on the last dim."""
         inputs = [x.float() for x in inputs]
         for i, norm in enumerate(self._norms):
             inputs[i] = norm(inputs[i])
-        return super().forward(*inputs)
+        return inputs[0] if len(inputs) == 1 else torch.cat(inputs, -1)
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return super().forward(self.prepare(*inputs))
+
+
+class FusedAdam(torch.optim.Adam):
+    """``torch.optim.Adam(fused=True)`` whose ``step`` calls the fused kernel directly.
+
+    ``Optimizer.step`` spends ~100-150 us a call here in Python around a ~100 us kernel (hooks,
+    profiler records, regrouping the state); with one parameter group on one device and every
+    parameter with a gradient, this does what it does (``step += 1``, then
+    ``torch._fused_adam_`` on the same state tensors) without the rest. Any other case, and the
+    first step (which creates the state), goes through ``Adam.step``.
+    """
+
+    _state_lists = None
+
+    def __init__(self, params, lr: float):
+        super().__init__(params, lr=lr, fused=True)
+
+    def step(self, closure=None):
+        group = self.param_groups[0]
+        grads = [p.grad for p in group["params"]]
+        if self._state_lists is None or closure is not None or any(g is None for g in grads):
+            out = super().step(closure)
+            if len(self.param_groups) == 1 and all(p in self.state for p in group["params"]):
+                states = [self.state[p] for p in group["params"]]
+                self._state_lists = tuple(
+                    [s[k] for s in states] for k in ("exp_avg", "exp_avg_sq", "step")
+                )
+            return out
+        exp_avgs, exp_avg_sqs, steps = self._state_lists
+        beta1, beta2 = group["betas"]
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(
+            group["params"],
+            grads,
+            exp_avgs,
+            exp_avg_sqs,
+            [],
+            steps,
+            lr=group["lr"],
+            beta1=beta1,
+            beta2=beta2,
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            amsgrad=False,
+            maximize=False,
+        )
+        return None
+
+    # Optimizer.__init__ wraps a subclass's ``step`` in its hook/profiler wrapper (~75 us a call
+    # here) unless it is marked as already wrapped; step hooks are not supported on this class
+    step.hooked = True
+
+    def load_state_dict(self, state_dict) -> None:
+        super().load_state_dict(state_dict)
+        self._state_lists = None  # new state tensors: look them up again at the next step
 
 
 def make_adam(params, lr: float) -> torch.optim.Adam:
-    """Adam with the fused kernel: measured ~20% more updates/s than the default on CPU."""
-    return torch.optim.Adam(params, lr=lr, fused=True)
+    """Adam with the fused kernel: measured ~20% more updates/s than the default on CPU, and
+    its step without ``Optimizer.step``'s per-call overhead (``FusedAdam``)."""
+    # only what can have gradients: TorchRL's parameter TensorDicts also hold buffers (the
+    # actor's action bounds), which would keep FusedAdam off its fast path
+    return FusedAdam([p for p in params if p.requires_grad], lr=lr)
+
+
+def clip_grad_norm(params: list[torch.Tensor], max_norm: float) -> None:
+    """``torch.nn.utils.clip_grad_norm_`` (2-norm over all gradients, scaled by
+    ``min(1, max_norm / (norm + 1e-6))``) in four foreach ops, without its ~70 us of wrappers."""
+    grads = [p.grad for p in params if p.grad is not None]
+    norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
+    torch._foreach_mul_(grads, (max_norm / (norm + 1e-6)).clamp_(max=1.0))
 
 
 @dataclass
@@ -99,6 +169,16 @@ class Agent:
     norms: dict[str, RunningNorm] = field(default_factory=dict)  # input key -> its normaliser
     n_updates: int = field(default=0, init=False)
 
+    def __post_init__(self):
+        # walking a TorchRL loss's module tree for its parameters costs ~0.3 ms: once, not per
+        # update. Every optimizer's parameters are among these.
+        self._params = [p for p in self.loss.parameters() if p.requires_grad]
+        optimized = {
+            id(p) for o in self.optimizers.values() for g in o.param_groups for p in g["params"]
+        }
+        if not optimized <= {id(p) for p in self._params}:
+            raise ValueError("an optimizer holds parameters that are not the loss module's")
+
     def update(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """One gradient step on ``batch``; returns (loss, |TD error| per sample).
 
@@ -115,11 +195,11 @@ class Agent:
             if k.startswith("loss") and self.n_updates % self.loss_every.get(k, 1) == 0
         ]
         loss = sum(out[k].mean() for k in active)
-        for opt in self.optimizers.values():
-            opt.zero_grad(set_to_none=True)
+        for p in self._params:  # Optimizer.zero_grad(set_to_none=True), without its ~60 us wrappers
+            p.grad = None
         loss.backward()
         if self.max_grad_norm:
-            torch.nn.utils.clip_grad_norm_(self.loss.parameters(), self.max_grad_norm)
+            clip_grad_norm(self._params, self.max_grad_norm)
         for name, opt in self.optimizers.items():
             if name in active:
                 opt.step()
@@ -159,8 +239,17 @@ class Agent:
             norm.update(data.get("achieved_goal" if key == "desired_goal" else key))
 
     def explore_step(self, frames: int) -> None:
-        if self.exploration is not None:
-            self.exploration.step(frames)
+        """Anneal the exploration noise by ``frames`` frames. TorchRL's modules step one frame at
+        a time in Python (~25 us each); once the value has reached its end (they clamp to it),
+        stepping changes nothing, so it is skipped."""
+        x = self.exploration
+        if x is None:
+            return
+        for value, end in (("eps", "eps_end"), ("sigma", "sigma_end")):
+            annealed = hasattr(x, value) and hasattr(x, end)
+            if annealed and bool((getattr(x, value) == getattr(x, end)).all()):
+                return
+        x.step(frames)
 
     def metrics(self) -> dict[str, float]:
         eps = getattr(self.exploration, "eps", None)

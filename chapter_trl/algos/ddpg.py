@@ -22,6 +22,7 @@ from chapter_trl.algos.base import (
     policy_in_dim,
     policy_in_keys,
 )
+from chapter_trl.algos.lean import ForeachSoftUpdate, LeanDDPGLoss, LeanTD3Loss, lean_kwargs
 
 ALGOS = ("ddpg", "td3")
 NOISES = ("gaussian", "ou")
@@ -78,9 +79,12 @@ def make_exploration(cfg, env: EnvBase):
 
 
 def make_loss(cfg, actor, critic, env: EnvBase):
-    """Per-sample losses (``reduction="none"``): the agent applies PER weights as the paper does."""
+    """Per-sample losses (``reduction="none"``): the agent applies PER weights as the paper does.
+    ``loss.lean`` computes the same losses on tensors (chapter_trl.algos.lean)."""
     if cfg.algo == "td3":
-        loss = TD3Loss(
+        lean = {"policy_delay": cfg.td3.policy_delay} if cfg.loss.lean else {}
+        lean |= lean_kwargs(cfg)
+        loss = (LeanTD3Loss if cfg.loss.lean else TD3Loss)(
             actor,
             critic,
             action_spec=env.action_spec,
@@ -89,15 +93,17 @@ def make_loss(cfg, actor, critic, env: EnvBase):
             noise_clip=cfg.td3.noise_clip,
             loss_function=cfg.loss.loss_function,
             reduction="none",
+            **lean,
         )
     else:
-        loss = DDPGLoss(
+        loss = (LeanDDPGLoss if cfg.loss.lean else DDPGLoss)(
             actor,
             critic,
             loss_function=cfg.loss.loss_function,
             delay_actor=True,
             delay_value=True,
             reduction="none",
+            **lean_kwargs(cfg),
         )
     loss.make_value_estimator(gamma=cfg.loss.gamma)
     return loss
@@ -121,7 +127,9 @@ def make_agent(cfg, env: EnvBase) -> Agent:
             ),
             critic_loss: make_adam(critic_params.values(True, True), cfg.optim.lr_critic),
         },
-        target_updater=SoftUpdate(loss, tau=cfg.target.tau),
+        target_updater=(ForeachSoftUpdate if cfg.loss.lean else SoftUpdate)(
+            loss, tau=cfg.target.tau
+        ),
         max_grad_norm=cfg.optim.max_grad_norm,
         exploration=explore,
         loss_every={"loss_actor": cfg.td3.policy_delay if cfg.algo == "td3" else 1},

@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import torch
-from tensordict.nn import TensorDictSequential
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
 from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_dim, policy_in_keys
+from chapter_trl.algos.lean import (
+    ForeachHardUpdate,
+    ForeachSoftUpdate,
+    LeanDQNLoss,
+    lean_kwargs,
+    module_layers,
+    run_layers,
+)
 
 
 def make_model(cfg, env: EnvBase) -> QValueActor:
@@ -30,23 +39,55 @@ def make_loss(cfg, actor: QValueActor) -> DQNLoss:
 
     ``reduction="none"`` makes the loss return w_i * l_i (w_i = ``priority_weight`` when PER is
     on); the agent takes the mean, which is the paper's normalisation (see ``Agent.update``).
+    ``loss.lean`` computes the same loss on tensors (chapter_trl.algos.lean).
     """
-    loss = DQNLoss(
+    loss = (LeanDQNLoss if cfg.loss.lean else DQNLoss)(
         actor,
         loss_function=cfg.loss.loss_function,
         delay_value=True,
         double_dqn=cfg.loss.double_dqn,
         action_space=actor.spec,
         reduction="none",
+        **lean_kwargs(cfg),
     )
     loss.make_value_estimator(gamma=cfg.loss.gamma)
     return loss
 
 
 def make_target_updater(cfg, loss: DQNLoss):
+    hard, soft = (
+        (ForeachHardUpdate, ForeachSoftUpdate) if cfg.loss.lean else (HardUpdate, SoftUpdate)
+    )
     if cfg.target.type == "hard":
-        return HardUpdate(loss, value_network_update_interval=cfg.target.hard_every)
-    return SoftUpdate(loss, tau=cfg.target.tau)
+        return hard(loss, value_network_update_interval=cfg.target.hard_every)
+    return soft(loss, tau=cfg.target.tau)
+
+
+class EpsilonGreedyQPolicy(TensorDictModuleBase):
+    """The exploring policy: QValueActor's greedy action, replaced with probability eps by a
+    uniform one (TorchRL's EGreedyModule, whose annealed ``eps`` this reads).
+
+    Computed on tensors because the collector calls it once per env step: TorchRL's
+    ``TensorDictSequential(QValueActor, EGreedyModule)`` costs ~300 us a call at batch 1 here,
+    this ~60 us.
+    """
+
+    def __init__(self, actor: QValueActor, explore: EGreedyModule, n_actions: int):
+        super().__init__()
+        self.mlp = actor.module[0].module
+        self.layers = module_layers(self.mlp)
+        self.explore = explore
+        self.in_keys, self.out_keys = list(actor.in_keys), ["action"]
+        self.n_actions = n_actions
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        x = self.mlp.prepare(*(tensordict.get(k) for k in self.in_keys))
+        action = run_layers(self.layers, x).argmax(-1)
+        explore = torch.rand(action.shape) < self.explore.eps
+        if explore.any():
+            action = torch.where(explore, torch.randint(self.n_actions, action.shape), action)
+        tensordict.set("action", action)
+        return tensordict
 
 
 def make_agent(cfg, env: EnvBase) -> Agent:
@@ -59,7 +100,7 @@ def make_agent(cfg, env: EnvBase) -> Agent:
     )
     loss = make_loss(cfg, actor)
     return Agent(
-        policy=TensorDictSequential(actor, explore),
+        policy=EpsilonGreedyQPolicy(actor, explore, env.action_spec.space.n),
         greedy=actor,
         loss=loss,
         optimizers={"loss": make_adam(loss.parameters(), cfg.optim.lr)},

@@ -12,6 +12,11 @@ tuned: auto             # auto: recipes/tuned/<recipe>/<task>.yaml if any; none;
 collector:
   frames_per_batch: 16
   init_random_frames: 1024  # a multiple of frames_per_batch
+  n_envs: 1             # envs stepped in lock-step; frames_per_batch must be a multiple of it
+
+loss:
+  lean: true            # TorchRL's loss computed on tensors (same values, ~2x faster); false: TorchRL's forward
+  matmul_precision: auto  # float32, bfloat16 (hidden-layer matmuls of the lean losses) or auto: bfloat16 on CPUs with AMX
 
 replay:
   strategy: baseline    # baseline, c, p, h, cp, ch, ph, chp (or CER, PER, HER, CPER, CHER, HPER, CHPER)
@@ -23,7 +28,7 @@ replay:
   beta_final: 1.0
   beta_steps: null      # null: anneal over all updates of the run
   eps: 1.0e-6
-  n_latest: 1           # CER
+  n_latest: 1           # CER: newest transitions of each env forced into every batch
   her_strategy: future  # HER: future, final, episode, random
   her_k: 4              # relabel fraction k/(k+1)
   her_mode: sample      # sample (relabel when sampled) or store (seed paper: write relabelled copies)

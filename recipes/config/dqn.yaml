@@ -17,6 +17,9 @@ loss:
   gamma: 0.99
   double_dqn: false
   loss_function: smooth_l1
+  # float32: with bfloat16 hidden-layer matmuls the CartPole learning tests (seed 1, 60k frames)
+  # did not converge, and at DQN's batch 64 they save only ~10% of an update
+  matmul_precision: float32
 
 target:
   type: hard            # hard or soft

@@ -1,0 +1,449 @@
+"""Training throughput against Stable-Baselines3 and SBX on the same settings, side by side.
+
+    python benchmarks/throughput.py                      # everything, 3 rounds
+    python benchmarks/throughput.py --rounds 1 --sections dqn ddpg
+    python benchmarks/throughput.py --report benchmarks/results/throughput.jsonl
+
+Every measurement is a fresh process training for the run's frames with one thread (SBX: JAX
+held to one thread by XLA_FLAGS); fps is frames
+over the time of the training call itself (chapter_trl's loop, SB3's and SBX's ``learn``, each
+with its own start-up such as SBX's jit compiles; imports and construction excluded). Within a
+round the libraries run one after the other (A B C A B C ...), so a slow spell of this shared
+machine hits all of them; ratios are taken per round and their median reported. Each finished
+measurement is appended to ``--out`` (JSON lines), and a rerun skips the ones already there
+(``--fresh`` starts over).
+
+Sections:
+  dqn     DQN CartPole-v1, rl-baselines3-zoo's settings: [256, 256], batch 64, buffer 1e5,
+          256 frames then 128 updates, 1,000 random frames, eps 1 -> 0.04 over 16% of the run.
+  ddpg    DDPG Pendulum-v1, zoo's settings: [400, 300], batch 256, buffer 2e5, one update a
+          frame after 10,000 random frames, Gaussian noise 0.1 (SB3 units: 0.2 in Pendulum's).
+  n_envs  the dqn run with 4 and 8 envs (ours: collector.n_envs; SB3: a DummyVecEnv), the same
+          frames and updates per frame.
+  her     DQN+HER on BitFlip-20: batch 256, future, k=4, buffer 1e6, 16 frames then 8 updates,
+          against SB3's DQN with HerReplayBuffer.
+  per     our p (PER) against our baseline on the dqn run: PER's cost.
+
+What cannot match exactly: SB3 counts target_update_interval in env steps (10 with bursts of 128
+updates every 256 frames: one copy per burst) where ours counts updates (hard_every=128, one copy
+per burst); SB3 starts learning at the first rollout past 1,000 frames (1,024), ours after its
+1,024 random frames; SB3's DQN draws random actions during learning_starts as ours does.
+
+The last line is one JSON object: ``dqn_cartpole_fps_ratio`` and ``ddpg_pendulum_fps_ratio``
+(ours / SB3), the same ``_sbx`` (ours / SBX), the absolute fps of each, and the other sections.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Run:
+    recipe: str
+    task: str
+    frames: int
+    action: str
+    overrides: tuple[str, ...] = field(default=())
+
+    def make_agent(self):
+        if self.recipe == "dqn":
+            from chapter_trl.algos.dqn import make_agent
+        else:
+            from chapter_trl.algos.ddpg import make_agent
+        return make_agent
+
+
+DQN_OVERRIDES = (
+    "network.hidden=[256,256]",
+    "replay.batch_size=64",
+    "replay.capacity=100000",
+    "collector.frames_per_batch=256",
+    "optim.utd=0.5",
+    "collector.init_random_frames=1024",
+    "optim.lr=2.3e-3",
+    "optim.max_grad_norm=10",
+    "loss.gamma=0.99",
+    "loss.loss_function=smooth_l1",
+    "target.type=hard",
+    "target.hard_every=128",
+    "exploration.eps_init=1.0",
+    "exploration.eps_end=0.04",
+)
+RUNS = {
+    "dqn": Run("dqn", "CartPole-v1", 20_000, "discrete", DQN_OVERRIDES),
+    "ddpg": Run(
+        "ddpg",
+        "Pendulum-v1",
+        20_000,
+        "continuous",
+        (
+            "algo=ddpg",
+            "network.hidden=[400,300]",
+            "replay.batch_size=256",
+            "replay.capacity=200000",
+            "collector.frames_per_batch=16",
+            "optim.utd=1",
+            "collector.init_random_frames=10000",
+            "optim.lr_actor=1e-3",
+            "optim.lr_critic=1e-3",
+            "loss.gamma=0.98",
+            "target.tau=0.005",
+            "exploration.noise=gaussian",
+            "exploration.sigma_init=0.2",
+            "exploration.sigma_end=0.2",
+        ),
+    ),
+    "her": Run(
+        "dqn",
+        "BitFlip-20",
+        10_000,
+        "discrete",
+        (
+            "replay.strategy=h",
+            "replay.her_strategy=future",
+            "replay.her_k=4",
+            "network.hidden=[256,256]",
+            "replay.batch_size=256",
+            "replay.capacity=1000000",
+            "collector.frames_per_batch=16",
+            "optim.utd=0.5",
+            "collector.init_random_frames=1024",
+            "optim.lr=1e-3",
+            "loss.gamma=0.98",
+            "target.type=hard",
+            "target.hard_every=500",
+            "exploration.eps_end=0.02",
+        ),
+    ),
+}
+
+
+def chapter_trl_overrides(run: Run, frames: int, n_envs: int, run_dir: str) -> list[str]:
+    """Our recipe on ``run``'s settings: no evaluation, no early stop, no W&B (SB3's and SBX's
+    runs evaluate and log nothing either)."""
+    return [
+        f"task={run.task}",
+        f"total_frames={frames}",
+        *run.overrides,
+        f"exploration.annealing_frames={max(1, int(0.16 * frames))}"
+        if run.recipe == "dqn"
+        else "exploration.annealing_frames=1",
+        *([f"collector.n_envs={n_envs}"] if n_envs != 1 else []),
+        "stop_on_convergence=false",
+        "eval.every_episodes=1000000000",
+        "logger.wandb.mode=disabled",
+        "logger.progress=false",
+        "tuned=none",
+        f"run_dir={run_dir}",
+    ]
+
+
+# --- one measurement, in its own process --------------------------------------------------------
+def measure_ours(run: Run, frames: int, n_envs: int, extra: list[str]) -> dict:
+    from chapter_trl.config import load_config
+    from chapter_trl.loop import train
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = load_config(run.recipe, [*chapter_trl_overrides(run, frames, n_envs, tmp), *extra])
+        s = train(cfg, run.make_agent(), action=run.action)
+    return {"frames": s["frames"], "updates": s["updates"], "seconds": s["wall_time_s"]}
+
+
+def measure_peer(lib: str, name: str, run: Run, frames: int, n_envs: int) -> dict:
+    """SB3 or SBX (same API) on ``run``'s settings."""
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+
+    if lib == "sbx":
+        import sbx as algos
+    else:
+        import stable_baselines3 as algos
+    kw = {"seed": 0, "verbose": 0}
+    if lib == "sb3":
+        kw["device"] = "cpu"
+    if name in ("dqn", "per"):
+        env = make_vec_env("CartPole-v1", n_envs=n_envs, seed=0)
+        model = algos.DQN(
+            "MlpPolicy",
+            env,
+            learning_rate=2.3e-3,
+            batch_size=64,
+            buffer_size=100_000,
+            learning_starts=1000,
+            gamma=0.99,
+            target_update_interval=10,
+            train_freq=256 // n_envs,
+            gradient_steps=128,
+            exploration_fraction=0.16,
+            exploration_final_eps=0.04,
+            policy_kwargs={"net_arch": [256, 256]},
+            **kw,
+        )
+    elif name == "ddpg":
+        import numpy as np
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        model = algos.DDPG(
+            "MlpPolicy",
+            gym.make("Pendulum-v1"),
+            learning_rate=1e-3,
+            batch_size=256,
+            buffer_size=200_000,
+            learning_starts=10_000,
+            gamma=0.98,
+            tau=0.005,
+            train_freq=1,
+            gradient_steps=1,
+            action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)),
+            policy_kwargs={"net_arch": [400, 300]},
+            **kw,
+        )
+    elif name == "her":
+        from stable_baselines3 import HerReplayBuffer
+        from stable_baselines3.common.envs import BitFlippingEnv
+
+        model = algos.DQN(
+            "MultiInputPolicy",
+            BitFlippingEnv(n_bits=20, continuous=False, max_steps=20),
+            replay_buffer_class=HerReplayBuffer,
+            replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
+            learning_rate=1e-3,
+            batch_size=256,
+            buffer_size=1_000_000,
+            learning_starts=1000,
+            gamma=0.98,
+            target_update_interval=1000,
+            train_freq=16,
+            gradient_steps=8,
+            exploration_fraction=0.1,
+            exploration_final_eps=0.02,
+            policy_kwargs={"net_arch": [256, 256]},
+            **kw,
+        )
+    else:
+        raise ValueError(name)
+    start = time.perf_counter()
+    model.learn(frames)
+    return {"frames": frames, "seconds": time.perf_counter() - start}
+
+
+def worker(spec: dict) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    name, lib = spec["section_run"], spec["lib"]
+    run = RUNS["dqn" if name in ("dqn", "per") else name]
+    if lib == "ours":
+        extra = ["replay.strategy=p"] if spec.get("variant") == "p" else []
+        out = measure_ours(run, spec["frames"], spec["n_envs"], extra + spec.get("extra", []))
+    else:
+        out = measure_peer(lib, name, run, spec["frames"], spec["n_envs"])
+    print(json.dumps({**spec, **out, "fps": out["frames"] / out["seconds"]}))
+
+
+# --- the sweep ----------------------------------------------------------------------------------
+def plan(sections: list[str], libs: list[str]) -> list[dict]:
+    """One round's measurements, in the order they alternate."""
+    peers = [lib for lib in ("sb3", "sbx") if lib in libs]
+    out = []
+    for section in sections:
+        if section in ("dqn", "ddpg"):
+            for lib in ["ours", *peers]:
+                out.append({"section": section, "section_run": section, "lib": lib, "n_envs": 1})
+        elif section == "n_envs":
+            for n in (4, 8):
+                for lib in ["ours", *(p for p in peers if p == "sb3")]:
+                    out.append({"section": "n_envs", "section_run": "dqn", "lib": lib, "n_envs": n})
+        elif section == "her":
+            for lib in ["ours", *(p for p in peers if p == "sb3")]:
+                out.append({"section": "her", "section_run": "her", "lib": lib, "n_envs": 1})
+        elif section == "per":
+            for variant in ("baseline", "p"):
+                out.append(
+                    {
+                        "section": "per",
+                        "section_run": "per",
+                        "lib": "ours",
+                        "n_envs": 1,
+                        "variant": variant,
+                    }
+                )
+    return out
+
+
+def worker_env(lib: str) -> dict:
+    """One thread for every library: torch.set_num_threads(1) in the worker, and for SBX the
+    XLA flags that keep JAX's CPU backend to one thread (by default it uses every core)."""
+    env = dict(os.environ)
+    if lib == "sbx":
+        flags = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {flags}".strip()
+    return env
+
+
+def key(m: dict) -> tuple:
+    return (m["round"], m["section"], m["lib"], m["n_envs"], m.get("variant"), m["frames"])
+
+
+def available(lib: str) -> bool:
+    try:
+        __import__({"sb3": "stable_baselines3", "sbx": "sbx"}[lib])
+        return True
+    except ImportError:
+        return False
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Per-round ratios, their medians, and the median absolute fps of each measurement kind."""
+
+    def fps(section, lib, n_envs=1, variant=None):
+        return {
+            r["round"]: r["fps"]
+            for r in rows
+            if r["section"] == section
+            and r["lib"] == lib
+            and r["n_envs"] == n_envs
+            and r.get("variant") == variant
+        }
+
+    def ratio(a: dict, b: dict) -> float | None:
+        common = sorted(set(a) & set(b))
+        return statistics.median(a[k] / b[k] for k in common) if common else None
+
+    def med(d: dict) -> float | None:
+        return statistics.median(d.values()) if d else None
+
+    out = {}
+    for section, tag in (("dqn", "dqn_cartpole"), ("ddpg", "ddpg_pendulum")):
+        ours, sb3, sbx = (fps(section, lib) for lib in ("ours", "sb3", "sbx"))
+        out[f"{tag}_fps_ratio"] = ratio(ours, sb3)
+        out[f"{tag}_fps_ratio_sbx"] = ratio(ours, sbx)
+        out[f"{tag}_fps"] = {"ours": med(ours), "sb3": med(sb3), "sbx": med(sbx)}
+    n_envs = {}
+    for n in (1, 4, 8):
+        section = "dqn" if n == 1 else "n_envs"
+        ours, sb3 = fps(section, "ours", n), fps(section, "sb3", n)
+        n_envs[str(n)] = {"ours": med(ours), "sb3": med(sb3), "ratio": ratio(ours, sb3)}
+    out["dqn_cartpole_n_envs_fps"] = n_envs
+    ours, sb3 = fps("her", "ours"), fps("her", "sb3")
+    out["her_bitflip20_fps_ratio"] = ratio(ours, sb3)
+    out["her_bitflip20_fps"] = {"ours": med(ours), "sb3": med(sb3)}
+    p, base = fps("per", "ours", variant="p"), fps("per", "ours", variant="baseline")
+    out["per_over_baseline_fps_ratio"] = ratio(p, base)
+    out["per_fps"] = {"p": med(p), "baseline": med(base)}
+    out["rounds"] = len({r["round"] for r in rows})
+    return out
+
+
+def table(s: dict) -> str:
+    def f(x):
+        return "-" if x is None else f"{x:,.0f}"
+
+    def r(x):
+        return "-" if x is None else f"{x:.2f}x"
+
+    lines = [
+        "| run | ours fps | SB3 fps | SBX fps | ours / SB3 | ours / SBX |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for tag, label in (("dqn_cartpole", "DQN CartPole-v1"), ("ddpg_pendulum", "DDPG Pendulum-v1")):
+        d = s[f"{tag}_fps"]
+        lines.append(
+            f"| {label} | {f(d['ours'])} | {f(d['sb3'])} | {f(d['sbx'])} | "
+            f"{r(s[f'{tag}_fps_ratio'])} | {r(s[f'{tag}_fps_ratio_sbx'])} |"
+        )
+    for n, d in s["dqn_cartpole_n_envs_fps"].items():
+        if n != "1":
+            lines.append(
+                f"| DQN CartPole-v1, n_envs={n} | {f(d['ours'])} | {f(d['sb3'])} | - | "
+                f"{r(d['ratio'])} | - |"
+            )
+    d = s["her_bitflip20_fps"]
+    lines.append(
+        f"| DQN+HER BitFlip-20 | {f(d['ours'])} | {f(d['sb3'])} | - | "
+        f"{r(s['her_bitflip20_fps_ratio'])} | - |"
+    )
+    d = s["per_fps"]
+    lines.append(
+        f"| DQN CartPole-v1, p (PER) vs baseline | {f(d['p'])} | - | - | "
+        f"p / baseline {r(s['per_over_baseline_fps_ratio'])} | - |"
+    )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument(
+        "--sections",
+        nargs="+",
+        default=["dqn", "ddpg", "n_envs", "her", "per"],
+        choices=["dqn", "ddpg", "n_envs", "her", "per"],
+    )
+    ap.add_argument("--libs", nargs="+", default=["ours", "sb3", "sbx"])
+    ap.add_argument("--frames-scale", type=float, default=1.0, help="scale every run's frames")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/throughput.jsonl")
+    ap.add_argument("--fresh", action="store_true", help="discard --out's earlier measurements")
+    ap.add_argument("--report", type=Path, help="print the table of a results file; run nothing")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        return worker(json.loads(args.worker))
+    if args.report:
+        rows = [json.loads(x) for x in args.report.read_text().splitlines() if x.strip()]
+        s = summarize(rows)
+        print(table(s))
+        print(json.dumps(s))
+        return
+    libs = [lib for lib in args.libs if lib == "ours" or available(lib)]
+    missing = sorted(set(args.libs) - set(libs))
+    if missing:
+        print(f"not installed, skipped: {', '.join(missing)} (pip install -e '.[bench]')")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    if args.fresh:
+        args.out.write_text("")
+    rows = [json.loads(x) for x in args.out.read_text().splitlines()] if args.out.exists() else []
+    done = {key(r) for r in rows}
+    for rnd in range(args.rounds):
+        for m in plan(args.sections, libs):
+            run = RUNS["dqn" if m["section_run"] in ("dqn", "per") else m["section_run"]]
+            m = {**m, "round": rnd, "frames": int(run.frames * args.frames_scale)}
+            if key(m) in done:
+                continue
+            proc = subprocess.run(
+                [sys.executable, __file__, "--worker", json.dumps(m)],
+                capture_output=True,
+                text=True,
+                cwd=ROOT,
+                env=worker_env(m["lib"]),
+            )
+            if proc.returncode:
+                sys.exit(f"measurement {m} failed:\n{proc.stderr[-3000:]}")
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+            rows.append(row)
+            with open(args.out, "a") as f:  # a stopped sweep keeps what it measured
+                f.write(json.dumps(row) + "\n")
+            print(
+                f"round {rnd} {m['section']:6s} {m['lib']:4s} n_envs={m['n_envs']} "
+                f"{m.get('variant') or ''} {row['fps']:,.0f} fps ({row['seconds']:.1f} s)",
+                flush=True,
+            )
+    s = summarize(rows)
+    print(table(s))
+    print(json.dumps(s))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,302 @@
+"""TorchRL's DQN, DDPG and TD3 losses with their forward computed on the networks' tensors.
+
+Why: at this project's sizes (batch 64-256, MLPs of 2 x 256-400 units, one CPU thread) a
+TorchRL loss call is mostly overhead: every forward swaps parameter TensorDicts into the modules
+(``to_module``), copies and selects TensorDicts and runs the value estimator's TensorDict
+machinery. ``DQNLoss`` takes ~1.4 ms a call here where its arithmetic is ~0.4 ms
+(``benchmarks/throughput.py --breakdown`` shows the split). These subclasses keep everything else
+of TorchRL's losses (parameters, target parameters, value estimator and its gamma, tensor keys,
+state dicts, the target updaters) and replace ``forward`` with the same arithmetic done directly
+on the parameter tensors, which are looked up once: the online ones are the modules' own
+parameters and the target ones are updated in place by TorchRL's updaters, so the references
+stay valid. ``tests/test_lean_losses.py`` checks losses, TD errors and gradients against
+TorchRL's own forward; ``loss.lean=false`` runs TorchRL's.
+
+The networks must be ``ConcatMLP``s (Linear/ReLU stacks), which every recipe builds; anything
+else is refused at construction.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import nn
+from torchrl.objectives import DDPGLoss, DQNLoss, HardUpdate, SoftUpdate, TD3Loss
+from torchrl.objectives.utils import distance_loss
+
+from chapter_trl.algos.base import ConcatMLP
+
+Layers = list[tuple[torch.Tensor, torch.Tensor]]
+
+
+def mlp_layers(network: nn.Module, params: TensorDictBase) -> tuple[ConcatMLP, Layers]:
+    """The ConcatMLP inside ``network`` and its (weight, bias) pairs as found in ``params`` (a
+    TorchRL loss's parameter TensorDict for ``network``, online or target; TD3's twin critics are
+    stacked on a leading dim)."""
+    found = [(n, m) for n, m in network.named_modules() if isinstance(m, ConcatMLP)]
+    if len(found) != 1:
+        raise TypeError(f"the lean losses need one ConcatMLP in {type(network).__name__}")
+    prefix, mlp = found[0]
+    flat = params.flatten_keys(".")
+    layers = []
+    for i, layer in enumerate(mlp):
+        if isinstance(layer, nn.Linear):
+            layers.append((flat[f"{prefix}.{i}.weight"], flat[f"{prefix}.{i}.bias"]))
+        elif not isinstance(layer, nn.ReLU):
+            raise TypeError(f"the lean losses run Linear/ReLU MLPs; found {layer!r}")
+    return mlp, layers
+
+
+def module_layers(mlp: ConcatMLP) -> Layers:
+    """The (weight, bias) pairs of a ConcatMLP's own Linear layers."""
+    return [(m.weight, m.bias) for m in mlp if isinstance(m, nn.Linear)]
+
+
+# a layer with at least this many weights runs its matmul in ``low`` precision (the hidden
+# layers of the recipes' MLPs: 256x256, 400x300); the input and output layers stay in float32
+LOW_PRECISION_MIN_WEIGHTS = 256 * 256
+
+
+def run_layers(layers: Layers, x: torch.Tensor, low: torch.dtype | None = None) -> torch.Tensor:
+    """``x`` through Linear/ReLU layers; stacked weights ([E, out, in]) take x as [E, B, in].
+
+    ``low`` (e.g. ``torch.bfloat16``): the large hidden layers multiply in that dtype (inputs and
+    weights cast, float32 accumulation inside the kernel, gradients back in float32 for the
+    float32 weights), every other layer and the output in float32. On a CPU with AMX a 256x400 @
+    400x300 matmul takes ~60 us in bfloat16 against ~330 us in float32.
+    """
+    last = len(layers) - 1
+    for i, (w, b) in enumerate(layers):
+        if low is not None and w.shape[-1] * w.shape[-2] >= LOW_PRECISION_MIN_WEIGHTS:
+            x, w, b = x.to(low), w.to(low), b.to(low)
+        elif x.dtype != w.dtype:
+            x = x.to(w.dtype)
+        x = torch.baddbmm(b.unsqueeze(1), x, w.mT) if w.ndim == 3 else nn.functional.linear(x, w, b)
+        if i < last:
+            x = torch.relu(x)
+    return x.to(layers[-1][0].dtype)
+
+
+def lean_kwargs(cfg) -> dict:
+    """What a recipe's config gives a lean loss (nothing for TorchRL's own)."""
+    if not cfg.loss.lean:
+        return {}
+    return {"low_precision": matmul_dtype(cfg.loss.matmul_precision, cfg.device)}
+
+
+def matmul_dtype(precision: str, device: str = "cpu") -> torch.dtype | None:
+    """``loss.matmul_precision`` as a dtype for ``run_layers`` (None: float32 throughout).
+    ``auto``: bfloat16 on a CPU with AMX tiles (bfloat16 matmul units), else float32."""
+    if precision == "bfloat16" or (
+        precision == "auto" and str(device) == "cpu" and torch.cpu._is_amx_tile_supported()
+    ):
+        return torch.bfloat16
+    return None
+
+
+def detached(layers: Layers) -> Layers:
+    """The same tensors without autograd (views: they follow in-place updates)."""
+    return [(w.detach(), b.detach()) for w, b in layers]
+
+
+def _inputs(td: TensorDictBase, keys) -> list[torch.Tensor]:
+    return [td.get(k) for k in keys]
+
+
+def _target(loss, nxt: TensorDictBase, next_value: torch.Tensor) -> torch.Tensor:
+    """TorchRL's TD(0) target: r + gamma * (1 - terminated) * V(s')."""
+    reward = nxt.get(loss.tensor_keys.reward).squeeze(-1)
+    not_terminated = (~nxt.get(loss.tensor_keys.terminated).squeeze(-1)).int()
+    return reward + loss.value_estimator.gamma * not_terminated * next_value
+
+
+def _weighted(loss, value: torch.Tensor, td: TensorDictBase) -> torch.Tensor:
+    """``reduction="none"`` with PER weights, as TorchRL's ``_reduce_loss``: w_i * l_i."""
+    weights = loss._maybe_get_priority_weight(td)
+    return value if weights is None else value * weights.reshape(value.shape)
+
+
+class LeanDQNLoss(DQNLoss):
+    """``DQNLoss`` (categorical actions, plain or double DQN) computed on tensors."""
+
+    def __init__(self, *args, low_precision: torch.dtype | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._low = low_precision
+        if self.action_space != "categorical":
+            raise TypeError(f"LeanDQNLoss takes categorical actions, not {self.action_space}")
+        mlp, self._online = mlp_layers(self.value_network, self.value_network_params)
+        self._prepare = mlp.prepare  # a bound method: the MLP is not registered a second time
+        _, self._target_layers = mlp_layers(self.value_network, self.target_value_network_params)
+        self._online_nograd = detached(self._online)
+        self._in_keys = list(self.value_network.in_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        nxt = tensordict.get("next")
+        low = self._low
+        q = run_layers(self._online, self._prepare(*_inputs(tensordict, self._in_keys)), low)
+        action = tensordict.get(self.tensor_keys.action).reshape(-1, 1)
+        pred = q.gather(-1, action).squeeze(-1)
+        with torch.no_grad():
+            x_next = self._prepare(*_inputs(nxt, self._in_keys))
+            q_next = run_layers(self._target_layers, x_next, low)
+            if self.double_dqn:
+                best = run_layers(self._online_nograd, x_next, low).argmax(-1, keepdim=True)
+                next_value = q_next.gather(-1, best).squeeze(-1)
+            else:
+                next_value = q_next.max(-1).values
+            target = _target(self, nxt, next_value)
+            tensordict.set(self.tensor_keys.priority, (pred - target).pow(2).unsqueeze(-1))
+        loss = distance_loss(pred, target, self.loss_function)
+        return TensorDict({"loss": _weighted(self, loss, tensordict)}, [])
+
+
+class _LeanActorCritic:
+    """What DDPG and TD3 share: the actor (MLP -> tanh scaled to the action bounds) on tensors."""
+
+    def _init_actor(self, low_precision: torch.dtype | None) -> None:
+        self._low = low_precision
+        # bound methods, not modules: nothing is registered a second time in the loss
+        mlp, self._actor = mlp_layers(self.actor_network, self.actor_network_params)
+        self._actor_prepare = mlp.prepare
+        _, self._target_actor = mlp_layers(self.actor_network, self.target_actor_network_params)
+        tanh = self.actor_network[-1]
+        self._actor_keys = list(self.actor_network.in_keys)
+        self._action_key = tanh.out_keys[0]
+        self._scale = (tanh.non_trivial, tanh.action_low, tanh.action_high)
+
+    def _act(self, layers: Layers, td: TensorDictBase) -> torch.Tensor:
+        a = run_layers(layers, self._actor_prepare(*_inputs(td, self._actor_keys)), self._low)
+        a = a.tanh()
+        non_trivial, low, high = self._scale
+        return low + (high - low) * (a + 1) / 2 if non_trivial else a
+
+    def _critic_input(self, td: TensorDictBase, action: torch.Tensor) -> torch.Tensor:
+        return self._critic_prepare(*_inputs(td, self._actor_keys), action)
+
+
+class LeanDDPGLoss(_LeanActorCritic, DDPGLoss):
+    """``DDPGLoss`` computed on tensors; the actor term reads the critic without its gradients."""
+
+    def __init__(self, *args, low_precision: torch.dtype | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._init_actor(low_precision)
+        mlp, self._critic = mlp_layers(self.value_network, self.value_network_params)
+        self._critic_prepare = mlp.prepare
+        _, self._target_critic = mlp_layers(self.value_network, self.target_value_network_params)
+        self._critic_nograd = detached(self._critic)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        nxt = tensordict.get("next")
+        with torch.no_grad():
+            next_action = self._act(self._target_actor, nxt)
+            next_q = run_layers(
+                self._target_critic, self._critic_input(nxt, next_action), self._low
+            )
+            target = _target(self, nxt, next_q.squeeze(-1))
+        action = tensordict.get(self._action_key)
+        pred = run_layers(self._critic, self._critic_input(tensordict, action), self._low).squeeze(
+            -1
+        )
+        tensordict.set(self.tensor_keys.priority, (pred - target).pow(2).detach())
+        loss_value = distance_loss(pred, target, self.loss_function)
+        actor_q = run_layers(
+            self._critic_nograd,
+            self._critic_input(tensordict, self._act(self._actor, tensordict)),
+            self._low,
+        )
+        return TensorDict(
+            {
+                "loss_actor": _weighted(self, -actor_q.squeeze(-1), tensordict),
+                "loss_value": _weighted(self, loss_value, tensordict),
+            },
+            [],
+        )
+
+
+class LeanTD3Loss(_LeanActorCritic, TD3Loss):
+    """``TD3Loss`` (twin critics, target policy smoothing) computed on tensors.
+
+    The actor term is computed only on the updates that optimise it, every ``policy_delay``-th
+    call counting from the first (TorchRL computes it on every call and the agent drops it); the
+    call count is saved in the state dict.
+    """
+
+    def __init__(
+        self, *args, policy_delay: int = 1, low_precision: torch.dtype | None = None, **kwargs
+    ):
+        super().__init__(*args, **kwargs)
+        self.policy_delay, self._calls = policy_delay, 0
+        self._init_actor(low_precision)
+        mlp, self._q = mlp_layers(self.qvalue_network, self.qvalue_network_params)
+        self._critic_prepare = mlp.prepare
+        _, self._target_q = mlp_layers(self.qvalue_network, self.target_qvalue_network_params)
+        self._q0_nograd = [(w[0], b[0]) for w, b in detached(self._q)]  # the actor's critic
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        out = {}
+        if self._calls % self.policy_delay == 0:
+            action = self._act(self._actor, tensordict)
+            q0 = run_layers(self._q0_nograd, self._critic_input(tensordict, action), self._low)
+            out["loss_actor"] = _weighted(self, -q0.squeeze(-1), tensordict)
+        self._calls += 1
+        nxt, n = tensordict.get("next"), self.num_qvalue_nets
+        action = tensordict.get(self._action_key)
+        noise = (torch.randn_like(action) * self.policy_noise).clamp(
+            -self.noise_clip, self.noise_clip
+        )
+        with torch.no_grad():
+            next_action = (self._act(self._target_actor, nxt) + noise).clamp(
+                self.min_action, self.max_action
+            )
+            x_next = self._critic_input(nxt, next_action)
+            next_q = run_layers(self._target_q, x_next.expand(n, *x_next.shape), self._low)
+            next_q = next_q.min(0).values
+            target = _target(self, nxt, next_q.squeeze(-1))
+        x = self._critic_input(tensordict, action)
+        q = run_layers(self._q, x.expand(n, *x.shape), self._low).squeeze(-1)  # [n, B]
+        tensordict.set(self.tensor_keys.priority, (q - target).pow(2).detach().max(0).values)
+        loss_q = distance_loss(q, target.expand_as(q), self.loss_function).sum(0)
+        out["loss_qvalue"] = _weighted(self, loss_q, tensordict)
+        return TensorDict(out, [])
+
+    def get_extra_state(self) -> dict:
+        return {"calls": self._calls}
+
+    def set_extra_state(self, state: dict) -> None:
+        self._calls = state["calls"]
+
+
+def _pairs(updater) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """(targets, sources) of a TorchRL target updater, as flat lists of plain tensors."""
+    targets, sources = [], []
+    for key, source in updater._sources.items():
+        target = updater._targets.get(f"target_{key}")
+        for leaf, value in source.flatten_keys(".").items():
+            targets.append(target.flatten_keys(".")[leaf].data)
+            sources.append(value.data)
+    return targets, sources
+
+
+class ForeachSoftUpdate(SoftUpdate):
+    """TorchRL's ``SoftUpdate`` as one ``torch._foreach_lerp_`` over every target tensor."""
+
+    _lists = None
+
+    def step(self) -> None:
+        if self._lists is None:
+            self._lists = _pairs(self)
+        torch._foreach_lerp_(*self._lists, 1 - self.eps)
+
+
+class ForeachHardUpdate(HardUpdate):
+    """TorchRL's ``HardUpdate`` (a copy every ``value_network_update_interval`` steps) as one
+    ``torch._foreach_copy_``, and nothing on the steps between copies."""
+
+    _lists = None
+
+    def step(self) -> None:
+        if self._copy_due:
+            if self._lists is None:
+                self._lists = _pairs(self)
+            torch._foreach_copy_(*self._lists)
+        self.counter = 0 if self._copy_due else self.counter + 1

@@ -1,0 +1,203 @@
+"""The training-data collector: ``n_envs`` gymnasium envs stepped in lock-step, in batches.
+
+Why not TorchRL's ``Collector`` over a ``GymWrapper``: in the DQN CartPole run of
+``benchmarks/breakdown.py`` it cost ~1,280 us per frame, policy included (TorchRL's
+``TransformedEnv._step`` and the TensorDict bookkeeping of every step, and ~320 us for the
+``TensorDictSequential`` policy), where this collector costs ~130 us (policy ~70 us). TorchRL's
+batched envs amortise little of it on two cores (measured when this was written: ``SerialEnv`` of
+4 / 8 CartPoles 4.2k / 4.9k frames/s with a random policy, against 3.5k for one env). This
+collector keeps the per-step work to numpy writes into preallocated arrays and one policy call,
+and builds one TensorDict per batch.
+
+A batch is a TensorDict of shape ``[T, n_envs]`` (time-major, ``T = frames_per_batch // n_envs``)
+with the keys TorchRL's collector gives, so the buffers, losses and HER read it unchanged:
+``observation`` (goal tasks: also ``achieved_goal``, ``desired_goal``), ``action``, ``is_init``
+and under ``"next"`` the next observation, ``reward``, ``terminated``, ``truncated``, ``done``,
+``episode_reward`` and ``step_count`` (the episode's return and length so far). Gymnasium's
+``terminated``/``truncated`` pass through unchanged; at an episode's end ``"next"`` holds the final
+observation and the env is reset for the next step.
+"""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+
+# what a batch carries for acting and logging but learning never reads (each stored key costs
+# every sample a gather)
+NOT_STORED = ("is_init", ("next", "episode_reward"), ("next", "step_count"))
+
+
+class EnvCollector:
+    """Iterate to get batches until ``total_frames`` (rounded up to whole batches) are collected.
+
+    ``policy`` reads the observation keys of a ``[n_envs]`` TensorDict (on ``device``) and writes
+    ``"action"``; it runs under ``torch.inference_mode``. For the first ``init_random_frames``
+    frames actions come from ``random_action(n_envs)`` instead. Env ``i`` is first reset with seed
+    ``seed + i``. Batches are on the CPU.
+    """
+
+    def __init__(
+        self,
+        make_env: Callable[[], gym.Env],
+        policy: TensorDictModuleBase,
+        random_action: Callable[[int], torch.Tensor],
+        *,
+        frames_per_batch: int,
+        total_frames: int,
+        init_random_frames: int = 0,
+        n_envs: int = 1,
+        seed: int = 0,
+        device: str = "cpu",
+    ):
+        if n_envs < 1 or frames_per_batch % n_envs:
+            raise ValueError(
+                f"collector.frames_per_batch={frames_per_batch!r} is not allowed; it must be a "
+                f"positive multiple of collector.n_envs={n_envs}"
+            )
+        self.envs = [make_env() for _ in range(n_envs)]
+        self.policy, self.random_action, self.device = policy, random_action, torch.device(device)
+        self.n_envs, self.steps = n_envs, frames_per_batch // n_envs
+        self.total_frames, self.init_random_frames = total_frames, init_random_frames
+        space = self.envs[0].observation_space
+        self.dict_obs = isinstance(space, gym.spaces.Dict)
+        spaces = dict(space.spaces) if self.dict_obs else {"observation": space}
+        self.obs_keys = list(spaces)
+        self._obs_spec = {k: (s.shape, s.dtype) for k, s in spaces.items()}
+        self.frames = 0
+        self.obs = {
+            k: np.zeros((n_envs, *shape), dtype) for k, (shape, dtype) in self._obs_spec.items()
+        }
+        self.is_init = np.ones(n_envs, dtype=bool)
+        self.ep_return = np.zeros(n_envs, dtype=np.float32)
+        self.ep_length = np.zeros(n_envs, dtype=np.int64)
+        for i, env in enumerate(self.envs):
+            self._set_obs(i, env.reset(seed=seed + i)[0])
+
+    # --- iteration -----------------------------------------------------------------------------
+    def __iter__(self):
+        while self.frames < self.total_frames:
+            yield self.collect()
+
+    def collect(self) -> TensorDict:
+        """One batch of ``frames_per_batch`` frames."""
+        T, n = self.steps, self.n_envs
+        obs = {k: np.empty((T, n, *s), d) for k, (s, d) in self._obs_spec.items()}
+        nxt = {k: np.empty((T, n, *s), d) for k, (s, d) in self._obs_spec.items()}
+        reward = np.empty((T, n, 1), np.float32)
+        terminated = np.empty((T, n, 1), bool)
+        truncated = np.empty((T, n, 1), bool)
+        ep_return = np.empty((T, n, 1), np.float32)
+        ep_length = np.empty((T, n, 1), np.int64)
+        is_init = np.empty((T, n, 1), bool)
+        actions = []
+        for t in range(T):
+            for k in self.obs_keys:
+                obs[k][t] = self.obs[k]
+            is_init[t, :, 0] = self.is_init
+            action = self._act()
+            actions.append(action)
+            act = action.numpy()
+            for i, env in enumerate(self.envs):
+                o, r, term, trunc, _ = env.step(act[i])
+                self.ep_return[i] += r
+                self.ep_length[i] += 1
+                reward[t, i, 0], terminated[t, i, 0], truncated[t, i, 0] = r, term, trunc
+                ep_return[t, i, 0], ep_length[t, i, 0] = self.ep_return[i], self.ep_length[i]
+                if self.dict_obs:
+                    for k in self.obs_keys:
+                        nxt[k][t, i] = o[k]
+                else:
+                    nxt["observation"][t, i] = o
+                if term or trunc:
+                    o = env.reset()[0]
+                    self.ep_return[i], self.ep_length[i] = 0.0, 0
+                    self.is_init[i] = True
+                else:
+                    self.is_init[i] = False
+                self._set_obs(i, o)
+            self.frames += n
+        as_t = torch.from_numpy
+        done = terminated | truncated
+        return TensorDict(
+            {
+                **{k: as_t(v) for k, v in obs.items()},
+                "action": torch.stack(actions),
+                "is_init": as_t(is_init),
+                "next": {
+                    **{k: as_t(v) for k, v in nxt.items()},
+                    "reward": as_t(reward),
+                    "terminated": as_t(terminated),
+                    "truncated": as_t(truncated),
+                    "done": as_t(done),
+                    "episode_reward": as_t(ep_return),
+                    "step_count": as_t(ep_length),
+                },
+            },
+            batch_size=[T, n],
+        )
+
+    def _act(self) -> torch.Tensor:
+        if self.frames < self.init_random_frames:
+            return self.random_action(self.n_envs)
+        td = TensorDict(
+            {k: torch.from_numpy(self.obs[k].copy()) for k in self.obs_keys}
+            | {"is_init": torch.from_numpy(self.is_init.copy()).unsqueeze(-1)},
+            batch_size=[self.n_envs],
+        )
+        if self.device.type != "cpu":
+            td = td.to(self.device)
+        with torch.inference_mode():
+            return self.policy(td).get("action").cpu().clone()
+
+    def _set_obs(self, i: int, o) -> None:
+        if self.dict_obs:
+            for k in self.obs_keys:
+                self.obs[k][i] = o[k]
+        else:
+            self.obs["observation"][i] = o
+
+    # --- checkpointing -------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Frames collected, the envs mid-episode and the observations they are at. Envs that do
+        not pickle (Box2D's LunarLander) are saved as None and reset on restore."""
+        return {
+            "frames": self.frames,
+            "envs": [_pickled(env) for env in self.envs],
+            "obs": {k: v.copy() for k, v in self.obs.items()},
+            "is_init": self.is_init.copy(),
+            "ep_return": self.ep_return.copy(),
+            "ep_length": self.ep_length.copy(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.frames = state["frames"]
+        for k in self.obs_keys:
+            self.obs[k][:] = state["obs"][k]
+        self.is_init[:] = state["is_init"]
+        self.ep_return[:] = state["ep_return"]
+        self.ep_length[:] = state["ep_length"]
+        for i, saved in enumerate(state["envs"]):
+            if saved is not None:
+                self.envs[i].close()
+                self.envs[i] = pickle.loads(saved)
+            else:  # the episode restarts
+                self._set_obs(i, self.envs[i].reset()[0])
+                self.is_init[i], self.ep_return[i], self.ep_length[i] = True, 0.0, 0
+
+    def shutdown(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _pickled(env: gym.Env) -> bytes | None:
+    try:
+        return pickle.dumps(env)
+    except Exception:  # noqa: BLE001 - any env that cannot be pickled is reset on restore
+        return None

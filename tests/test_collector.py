@@ -1,0 +1,152 @@
+"""The collector's batches are the envs' own transitions: replayed on fresh envs they match."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from chapter_trl.collector import EnvCollector
+from chapter_trl.envs import make_gym_env
+from chapter_trl.tasks import get_task
+
+
+class RandomPolicy(torch.nn.Module):
+    """Uniform actions from torch's RNG (so a seeded run repeats)."""
+
+    def __init__(self, n_actions: int):
+        super().__init__()
+        self.n = n_actions
+
+    def forward(self, td: TensorDict) -> TensorDict:
+        td.set("action", torch.randint(self.n, td.batch_size))
+        return td
+
+
+def collector(task="MountainCar-v0", n_envs=3, frames_per_batch=30, total=600, random=0):
+    t = get_task(task)
+    n = make_gym_env(t).action_space.n
+    return EnvCollector(
+        lambda: make_gym_env(t),
+        RandomPolicy(n),
+        lambda k: torch.randint(n, (k,)),
+        frames_per_batch=frames_per_batch,
+        total_frames=total,
+        init_random_frames=random,
+        n_envs=n_envs,
+        seed=7,
+    )
+
+
+def test_batches_replay_exactly_on_fresh_envs_with_episode_bookkeeping():
+    torch.manual_seed(0)
+    c = collector()  # MountainCar: random play is cut by the 200-step limit (truncation)
+    data = torch.cat(list(c), 0)  # [T, n_envs]
+    assert data.shape == (600 // 3, 3)
+    for e in range(3):
+        env = make_gym_env(get_task("MountainCar-v0"))
+        obs, _ = env.reset(seed=7 + e)
+        ret, length = 0.0, 0
+        for t in range(data.shape[0]):
+            row = data[t, e]
+            np.testing.assert_array_equal(row["observation"].numpy(), obs)
+            assert row["is_init"].item() == (length == 0)
+            obs, r, term, trunc, _ = env.step(row["action"].item())
+            ret, length = ret + r, length + 1
+            nxt = row["next"]
+            np.testing.assert_array_equal(nxt["observation"].numpy(), obs)
+            assert nxt["reward"].item() == r
+            assert (nxt["terminated"].item(), nxt["truncated"].item()) == (term, trunc)
+            assert nxt["done"].item() == (term or trunc)
+            assert nxt["episode_reward"].item() == pytest.approx(ret)
+            assert nxt["step_count"].item() == length
+            if term or trunc:
+                obs, _ = env.reset()
+                ret, length = 0.0, 0
+    truncated = data["next", "truncated"]
+    assert truncated.sum() == 3 and not data["next", "terminated"].any()  # 200 = the time limit
+
+
+def test_goal_task_batches_carry_the_goal_keys():
+    t = get_task("BitFlip-5")
+    c = EnvCollector(
+        lambda: make_gym_env(t),
+        RandomPolicy(5),
+        lambda k: torch.randint(5, (k,)),
+        frames_per_batch=8,
+        total_frames=8,
+        n_envs=2,
+    )
+    batch = next(iter(c))
+    for key in ("observation", "achieved_goal", "desired_goal"):
+        assert batch[key].shape == (4, 2, 5) and batch["next", key].shape == (4, 2, 5)
+    assert batch["observation"].dtype == torch.int8  # the env's own dtype
+
+
+def test_random_frames_use_random_action_then_the_policy():
+    calls = []
+
+    class Spy(RandomPolicy):
+        def forward(self, td):
+            calls.append(td.batch_size)
+            return super().forward(td)
+
+    t = get_task("CartPole-v1")
+    c = EnvCollector(
+        lambda: make_gym_env(t),
+        Spy(2),
+        lambda k: torch.ones(k, dtype=torch.int64),
+        frames_per_batch=8,
+        total_frames=24,
+        init_random_frames=8,
+        n_envs=2,
+    )
+    batches = iter(c)
+    first = next(batches)
+    assert (first["action"] == 1).all() and not calls  # warm-up: random_action only
+    rest = list(batches)
+    assert len(calls) == 8 and calls[0] == (2,)  # then one policy call per step, all envs
+    assert c.frames == 24 and len(rest) == 2
+
+
+def test_state_dict_resumes_mid_episode_exactly():
+    torch.manual_seed(0)
+    a = collector(total=10_000)
+    it = iter(a)
+    for _ in range(5):
+        next(it)
+    state, rng = a.state_dict(), torch.get_rng_state()
+    expected = torch.cat([next(it) for _ in range(4)], 0)
+    b = collector(total=10_000)
+    b.load_state_dict(state)
+    torch.set_rng_state(rng)
+    it = iter(b)
+    got = torch.cat([next(it) for _ in range(4)], 0)
+    assert (got == expected).all()
+
+
+def test_unpicklable_envs_restart_their_episode_on_restore():
+    class Unpicklable(gym.Wrapper):
+        def __reduce__(self):
+            raise TypeError("no pickling")
+
+    t = get_task("CartPole-v1")
+    c = EnvCollector(
+        lambda: Unpicklable(make_gym_env(t)),
+        RandomPolicy(2),
+        lambda k: torch.zeros(k, dtype=torch.int64),
+        frames_per_batch=4,
+        total_frames=100,
+        n_envs=1,
+    )
+    next(iter(c))
+    state = c.state_dict()
+    assert state["envs"] == [None]
+    c.load_state_dict(state)
+    assert c.is_init[0] and c.ep_length[0] == 0
+
+
+@pytest.mark.parametrize("n_envs,frames_per_batch", [(0, 16), (3, 16)])
+def test_frames_per_batch_must_divide_among_envs(n_envs, frames_per_batch):
+    with pytest.raises(ValueError, match="collector.frames_per_batch=16.*collector.n_envs"):
+        collector(n_envs=n_envs, frames_per_batch=frames_per_batch)
