@@ -68,8 +68,8 @@ class EpsilonGreedyQPolicy(TensorDictModuleBase):
     uniform one (TorchRL's EGreedyModule, whose annealed ``eps`` this reads).
 
     Computed on tensors because the collector calls it once per env step: TorchRL's
-    ``TensorDictSequential(QValueActor, EGreedyModule)`` costs ~300 us a call at batch 1 here,
-    this ~60 us.
+    ``TensorDictSequential(QValueActor, EGreedyModule)`` costs ~230 us a call at batch 1 here,
+    this ~70 us (``benchmarks/results/breakdown.txt``).
     """
 
     def __init__(self, actor: QValueActor, explore: EGreedyModule, n_actions: int):
@@ -83,9 +83,10 @@ class EpsilonGreedyQPolicy(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         x = self.mlp.prepare(*(tensordict.get(k) for k in self.in_keys))
         action = run_layers(self.layers, x).argmax(-1)
-        explore = torch.rand(action.shape) < self.explore.eps
+        explore = torch.rand(action.shape, device=action.device) < self.explore.eps
         if explore.any():
-            action = torch.where(explore, torch.randint(self.n_actions, action.shape), action)
+            uniform = torch.randint(self.n_actions, action.shape, device=action.device)
+            action = torch.where(explore, uniform, action)
         tensordict.set("action", action)
         return tensordict
 
