@@ -13,7 +13,9 @@ stay valid. ``tests/test_lean_losses.py`` checks losses, TD errors and gradients
 TorchRL's own forward; ``loss.lean=false`` runs TorchRL's.
 
 The networks must be ``ConcatMLP``s (Linear/ReLU stacks), which every recipe builds; anything
-else is refused at construction.
+else is refused at construction. Build the loss where it will run: the tensors are looked up at
+construction (``load_state_dict`` copies into them, so a resumed run is unaffected: the
+checkpoint tests compare resumed and uninterrupted runs).
 """
 
 from __future__ import annotations
