@@ -84,8 +84,9 @@ class FusedAdam(torch.optim.Adam):
     """``torch.optim.Adam(fused=True)`` whose ``step`` calls the fused kernel directly.
 
     ``Optimizer.step`` spends ~100-150 us a call here in Python around a ~100 us kernel (hooks,
-    profiler records, regrouping the state); with one parameter group on one device and every
-    parameter with a gradient, this does what it does (``step += 1``, then
+    profiler records, regrouping the state); with one parameter group on one device, plain Adam
+    (no amsgrad, maximize or decoupled weight decay) and every parameter with a gradient, this
+    does what it does (``step += 1``, then
     ``torch._fused_adam_`` on the same state tensors) without the rest. Any other case, and the
     first step (which creates the state), goes through ``Adam.step``.
     """
@@ -100,7 +101,12 @@ class FusedAdam(torch.optim.Adam):
         grads = [p.grad for p in group["params"]]
         if self._state_lists is None or closure is not None or any(g is None for g in grads):
             out = super().step(closure)
-            if len(self.param_groups) == 1 and all(p in self.state for p in group["params"]):
+            plain = not (group["amsgrad"] or group["maximize"] or group["decoupled_weight_decay"])
+            if (
+                plain
+                and len(self.param_groups) == 1
+                and all(p in self.state for p in group["params"])
+            ):
                 states = [self.state[p] for p in group["params"]]
                 self._state_lists = tuple(
                     [s[k] for s in states] for k in ("exp_avg", "exp_avg_sq", "step")
@@ -245,9 +251,9 @@ class Agent:
         x = self.exploration
         if x is None:
             return
-        for value, end in (("eps", "eps_end"), ("sigma", "sigma_end")):
-            annealed = hasattr(x, value) and hasattr(x, end)
-            if annealed and bool((getattr(x, value) == getattr(x, end)).all()):
+        for name in ("eps", "sigma"):
+            value, end = getattr(x, name, None), getattr(x, f"{name}_end", None)
+            if value is not None and end is not None and bool((value == end).all()):
                 return
         x.step(frames)
 
