@@ -99,8 +99,12 @@ def instrument(timers: Timers, make_agent):
     loop.write_checkpoint = timers.wrap("checkpoint", loop.write_checkpoint)
     loop.RunLogger.log = timers.wrap("logging", loop.RunLogger.log)
     torch.Tensor.backward = timers.wrap("backward", torch.Tensor.backward)
-    clip = torch.nn.utils.clip_grad_norm_
-    torch.nn.utils.clip_grad_norm_ = timers.wrap("backward", clip)
+    # gradient clipping counts as backward: torch's (before) or the agent's own (after)
+    torch.nn.utils.clip_grad_norm_ = timers.wrap("backward", torch.nn.utils.clip_grad_norm_)
+    import chapter_trl.algos.base as base
+
+    if hasattr(base, "clip_grad_norm"):
+        base.clip_grad_norm = timers.wrap("backward", base.clip_grad_norm)
     if hasattr(loop, "EnvCollector"):
         loop.EnvCollector.collect = timers.wrap("collect", loop.EnvCollector.collect)
     return timed_agent

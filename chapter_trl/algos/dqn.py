@@ -68,8 +68,8 @@ class EpsilonGreedyQPolicy(TensorDictModuleBase):
     uniform one (TorchRL's EGreedyModule, whose annealed ``eps`` this reads).
 
     Computed on tensors because the collector calls it once per env step: TorchRL's
-    ``TensorDictSequential(QValueActor, EGreedyModule)`` costs ~230 us a call at batch 1 here,
-    this ~70 us (``benchmarks/results/breakdown.txt``).
+    ``TensorDictSequential(QValueActor, EGreedyModule)`` costs ~320 us a call at batch 1 here,
+    this ~85 us (``benchmarks/results/breakdown.txt``).
     """
 
     def __init__(self, actor: QValueActor, explore: EGreedyModule, n_actions: int):
