@@ -79,7 +79,7 @@ class EnvCollector:
         self.ep_return = np.zeros(n_envs, dtype=np.float32)
         self.ep_length = np.zeros(n_envs, dtype=np.int64)
         for i, env in enumerate(self.envs):
-            self._set_obs(i, env.reset(seed=seed + i)[0])
+            self._write(self.obs, i, env.reset(seed=seed + i)[0])
 
     # --- iteration -----------------------------------------------------------------------------
     def __iter__(self):
@@ -111,18 +111,14 @@ class EnvCollector:
                 self.ep_length[i] += 1
                 reward[t, i, 0], terminated[t, i, 0], truncated[t, i, 0] = r, term, trunc
                 ep_return[t, i, 0], ep_length[t, i, 0] = self.ep_return[i], self.ep_length[i]
-                if self.dict_obs:
-                    for k in self.obs_keys:
-                        nxt[k][t, i] = o[k]
-                else:
-                    nxt["observation"][t, i] = o
+                self._write(nxt, (t, i), o)
                 if term or trunc:
                     o = env.reset()[0]
                     self.ep_return[i], self.ep_length[i] = 0.0, 0
                     self.is_init[i] = True
                 else:
                     self.is_init[i] = False
-                self._set_obs(i, o)
+                self._write(self.obs, i, o)
             self.frames += n
         as_t = torch.from_numpy
         done = terminated | truncated
@@ -157,12 +153,13 @@ class EnvCollector:
         with torch.inference_mode():
             return self.policy(td).get("action").cpu().clone()
 
-    def _set_obs(self, i: int, o) -> None:
+    def _write(self, arrays: dict[str, np.ndarray], index, o) -> None:
+        """One env's observation ``o`` (a dict on goal tasks) into ``arrays[key][index]``."""
         if self.dict_obs:
             for k in self.obs_keys:
-                self.obs[k][i] = o[k]
+                arrays[k][index] = o[k]
         else:
-            self.obs["observation"][i] = o
+            arrays["observation"][index] = o
 
     # --- checkpointing -------------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -189,7 +186,7 @@ class EnvCollector:
                 self.envs[i].close()
                 self.envs[i] = pickle.loads(saved)
             else:  # the episode restarts
-                self._set_obs(i, self.envs[i].reset()[0])
+                self._write(self.obs, i, self.envs[i].reset()[0])
                 self.is_init[i], self.ep_return[i], self.ep_length[i] = True, 0.0, 0
 
     def shutdown(self) -> None:

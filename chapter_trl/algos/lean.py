@@ -3,14 +3,14 @@
 Why: at this project's sizes (batch 64-256, MLPs of 2 x 256-400 units, one CPU thread) a
 TorchRL loss call is mostly overhead: every forward swaps parameter TensorDicts into the modules
 (``to_module``), copies and selects TensorDicts and runs the value estimator's TensorDict
-machinery. ``DQNLoss`` takes ~1.4 ms a call here where its arithmetic is ~0.4 ms
-(``benchmarks/throughput.py --breakdown`` shows the split). These subclasses keep everything else
-of TorchRL's losses (parameters, target parameters, value estimator and its gamma, tensor keys,
-state dicts, the target updaters) and replace ``forward`` with the same arithmetic done directly
-on the parameter tensors, which are looked up once: the online ones are the modules' own
-parameters and the target ones are updated in place by TorchRL's updaters, so the references
-stay valid. ``tests/test_lean_losses.py`` checks losses, TD errors and gradients against
-TorchRL's own forward; ``loss.lean=false`` runs TorchRL's.
+machinery. In the DQN CartPole run of ``benchmarks/breakdown.py`` ``DQNLoss.forward`` took
+~1.5 ms a call and this subclass's ~0.6 ms (``benchmarks/results/breakdown.txt``). These
+subclasses keep everything else of TorchRL's losses (parameters, target parameters, value
+estimator and its gamma, tensor keys, state dicts, the target updaters) and replace ``forward``
+with the same arithmetic done directly on the parameter tensors, which are looked up once: the
+online ones are the modules' own parameters and the target ones are updated in place by
+TorchRL's updaters, so the references stay valid. ``tests/test_lean_losses.py`` checks losses,
+TD errors and gradients against TorchRL's own forward; ``loss.lean=false`` runs TorchRL's.
 
 The networks must be ``ConcatMLP``s (Linear/ReLU stacks), which every recipe builds; anything
 else is refused at construction. Build the loss where it will run: the tensors are looked up at
@@ -196,9 +196,8 @@ class LeanDDPGLoss(_LeanActorCritic, DDPGLoss):
             )
             target = _target(self, nxt, next_q.squeeze(-1))
         action = tensordict.get(self._action_key)
-        pred = run_layers(self._critic, self._critic_input(tensordict, action), self._low).squeeze(
-            -1
-        )
+        pred = run_layers(self._critic, self._critic_input(tensordict, action), self._low)
+        pred = pred.squeeze(-1)
         tensordict.set(self.tensor_keys.priority, (pred - target).pow(2).detach())
         loss_value = distance_loss(pred, target, self.loss_function)
         actor_q = run_layers(

@@ -17,8 +17,8 @@ loss:
   gamma: 0.99
   double_dqn: false
   loss_function: smooth_l1
-  # float32: with bfloat16 hidden-layer matmuls the CartPole learning tests (seed 1, 60k frames)
-  # did not converge, and at DQN's batch 64 they save only ~10% of an update
+  # float32: with bfloat16 hidden-layer matmuls the CartPole learning test (seed 1, 60k frames)
+  # did not converge, and at DQN's batch 64 a 256x256 matmul gains less (~72 against ~106 us)
   matmul_precision: float32
 
 target:
