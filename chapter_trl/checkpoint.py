@@ -80,6 +80,14 @@ def write_checkpoint(run_dir: Path, frames: int, state: dict[str, Any], rb=None)
     return final
 
 
+def remove_checkpoints(run_dir: Path) -> None:
+    """Drop a run's checkpoints (``checkpoint.keep_final=false``): the pointer first, so a kill
+    midway leaves no pointer to a half-removed folder."""
+    run_dir = Path(run_dir)
+    (run_dir / POINTER).unlink(missing_ok=True)
+    shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+
+
 def _commit(tmp: Path, final: Path) -> None:
     """The rename that makes a checkpoint visible (a separate function so tests can kill here)."""
     os.replace(tmp, final)

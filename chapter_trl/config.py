@@ -26,7 +26,12 @@ def load_config(name: str, overrides: list[str] = ()) -> DictConfig:
     """Compose ``recipes/config/<name>.yaml`` with command-line style ``key=value`` overrides,
     and the task's tuned hyperparameters under them (see ``tuned_overrides``)."""
     from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
 
+    if GlobalHydra.instance().is_initialized():
+        # inside a hydra app (a study job): compose from its config path, recipes/config too
+        cfg = compose(config_name=name, overrides=list(overrides))
+        return _recompose_with_tuned(name, cfg, overrides)
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name=name, overrides=list(overrides))
         return _recompose_with_tuned(name, cfg, overrides)
@@ -76,7 +81,7 @@ def tuned_overrides(name: str, cfg: DictConfig) -> list[str]:
     if path is None:
         return []
     flat = flatten(OmegaConf.to_container(OmegaConf.load(path), resolve=True))
-    values = [f"{key}={_override_value(value)}" for key, value in flat.items()]
+    values = [f"{key}={override_value(value)}" for key, value in flat.items()]
     return [*values, f"tuned={path.stem}"]
 
 
@@ -91,9 +96,9 @@ def flatten(tree: dict, prefix: str = "") -> dict:
     return out
 
 
-def _override_value(value) -> str:
+def override_value(value) -> str:
     if isinstance(value, list):
-        return "[" + ",".join(_override_value(v) for v in value) + "]"
+        return "[" + ",".join(override_value(v) for v in value) + "]"
     if isinstance(value, bool):
         return str(value).lower()
     return "null" if value is None else str(value)

@@ -20,12 +20,17 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from chapter_trl.algos.base import Agent
-from chapter_trl.checkpoint import read_checkpoint, write_checkpoint
+from chapter_trl.checkpoint import read_checkpoint, remove_checkpoints, write_checkpoint
 from chapter_trl.collector import NOT_STORED, EnvCollector
 from chapter_trl.config import to_yaml, validate
 from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.evaluation import Convergence, Evaluator
-from chapter_trl.replay import make_replay_buffer, parse_strategy
+from chapter_trl.replay import (
+    buffer_state_dict,
+    load_buffer_state_dict,
+    make_replay_buffer,
+    parse_strategy,
+)
 from chapter_trl.rundir import resolve_run_dir
 from chapter_trl.runlog import RunLogger, atomic_write_text
 from chapter_trl.tasks import GOAL_TASK_EXAMPLES, get_task
@@ -68,7 +73,7 @@ def evaluate(evaluator, convergence, log, cfg, episodes: int, frames: int):
     score convergence is judged on and the logged metrics."""
     metric = evaluator.task.metric
     result = evaluator.run(cfg.eval.episodes)
-    log.log(result.metrics(), episodes)
+    log.log(result.metrics() | {"eval/frames": frames}, episodes)  # curves against env steps
 
     def confirm() -> float:
         confirmation = evaluator.run(cfg.eval.confirm_episodes)
@@ -117,6 +122,8 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         cfg,
         wandb_mode=cfg.logger.wandb.mode,
         project=cfg.logger.wandb.project,
+        group=cfg.logger.wandb.group,
+        tags=list(cfg.logger.wandb.tags),
         resume=saved and saved["log"],
     )
     evaluator = Evaluator(task, agent.greedy, seed=cfg.seed + 10_000)
@@ -204,7 +211,8 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
 
     pbar.close()
     stop.uninstall()
-    checkpoint()  # the final state: a stopped run resumes from here
+    if cfg.checkpoint.keep_final or stop.requested:
+        checkpoint()  # the final state: a stopped run resumes from here
     collector.shutdown()
     evaluator.close()
     summary = {
@@ -232,6 +240,8 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     log.write_summary(summary)
     log.plot(f"{cfg.task} {cfg.replay.strategy} seed {cfg.seed}", task.threshold)
     log.close()
+    if not (cfg.checkpoint.keep_final or stop.requested):
+        remove_checkpoints(run_dir)  # after the summary: a kill in between leaves a finished run
     return summary
 
 
@@ -272,7 +282,7 @@ def snapshot(p, rb, agent, evaluator, convergence, log, collector, memmap: bool)
     return {
         "progress": p,
         "agent": agent.state_dict(),
-        "buffer": None if memmap else rb.state_dict(),
+        "buffer": None if memmap else buffer_state_dict(rb),
         "evaluator": evaluator.state_dict(),
         "convergence": asdict(convergence),
         "log": log.state_dict(),
@@ -286,7 +296,7 @@ def restore(saved, saved_dir, rb, agent, evaluator, convergence, collector) -> P
     if saved["buffer"] is None:
         rb.loads(saved_dir / "buffer")
     else:
-        rb.load_state_dict(saved["buffer"])
+        load_buffer_state_dict(rb, saved["buffer"])
     agent.load_state_dict(saved["agent"])
     evaluator.load_state_dict(saved["evaluator"])
     for key, value in saved["convergence"].items():

@@ -14,8 +14,9 @@ WANDB_MODES = ("offline", "online", "disabled")
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write to a temporary name, fsync, rename: readers see the old file or the new one."""
-    tmp = path.with_name(path.name + ".tmp")
+    """Write to a temporary name, fsync, rename: readers see the old file or the new one. The
+    temporary name is the process's own, so two processes writing one file never mix."""
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w") as f:
         f.write(text)
         f.flush()
@@ -49,6 +50,8 @@ class RunLogger:
         cfg,
         wandb_mode: str = "offline",
         project: str = "chapter_trl",
+        group: str | None = None,
+        tags: list[str] = (),
         resume: dict | None = None,
     ):
         """``resume``: a ``state_dict()`` of the run being continued. Rows written after it (by a
@@ -68,6 +71,8 @@ class RunLogger:
                 save_dir=str(run_dir),
                 project=project,
                 id=self.wandb_id,  # the same W&B run when resuming
+                group=group,
+                tags=list(tags),
                 config=OmegaConf.to_container(cfg, resolve=True),
             )
             self.wandb_id = wandb.experiment.id

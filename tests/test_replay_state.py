@@ -69,3 +69,35 @@ def test_memmap_dumps_and_loads(strategy, tmp_path):
     copy = _build(strategy, storage="memmap")
     copy.loads(tmp_path / "rb")
     _assert_same(_next_samples(rb, 3), _next_samples(copy, 3))
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_checkpoint_state_holds_only_the_filled_rows(strategy):
+    """A part-filled buffer saves its filled rows (not the preallocated capacity), reloads into a
+    fresh buffer to the same next samples, and keeps taking writes up to its capacity."""
+    from chapter_trl.replay import buffer_state_dict, load_buffer_state_dict
+
+    torch.manual_seed(0)
+    rb = _build(strategy)
+    stream = episode_stream(1, [[7, 13, 9, 20, 11, 17, 5, 30, 12]])
+    write(rb, stream[:30], chunk=6)
+    _use(rb)
+    state = buffer_state_dict(rb)
+    rows = state["_storage"]["_storage"]
+    assert len(rb) < 64
+    assert {v.shape[0] for v in rows.values()} == {len(rb)}
+    copy = _build(strategy)
+    load_buffer_state_dict(copy, state)
+    assert len(copy) == len(rb)
+    _assert_same(_next_samples(rb, 7), _next_samples(copy, 7))
+    for buffer in (rb, copy):  # past the saved rows and round the 64-slot ring
+        torch.manual_seed(1)
+        write(buffer, stream[30:100], chunk=6)
+    assert len(copy) == 64
+    _assert_same(_next_samples(rb, 8), _next_samples(copy, 8))
+    # a full buffer is saved whole, and reloads the same
+    full = buffer_state_dict(rb)
+    assert "_capacity" not in full["_storage"]
+    again = _build(strategy)
+    load_buffer_state_dict(again, full)
+    _assert_same(_next_samples(rb, 9), _next_samples(again, 9))

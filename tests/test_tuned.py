@@ -21,6 +21,8 @@ def value(cfg, key):
         ("ddpg", "FetchReach-v4", "FetchReach-v4"),
         ("dqn", "MountainCar-v0", "MountainCar-v0"),
         ("dqn", "MountainCar-v0-goal", "MountainCar-v0"),  # a goal task shares its base's
+        ("dqn", "Acrobot-v1", "Acrobot-v1"),
+        ("dqn", "LunarLander-v3-goal", "LunarLander-v3"),
     ],
 )
 def test_auto_applies_the_tasks_file(recipe, task, file):

@@ -6,6 +6,9 @@ replay, the base sampler), H (hindsight relabelling, the buffer's sample-time re
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
+import torch
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 
 from chapter_trl.replay.samplers import AnnealedPrioritizedSampler, CombinedSampler, UniformSampler
@@ -114,6 +117,56 @@ def make_replay_buffer(
         )
     buffer_cls = HindsightReplayBuffer if her_mode == "sample" else HindsightStoreReplayBuffer
     return buffer_cls(goal_task=goal_task, strategy=her_strategy, k=her_k, n_envs=n_envs, **kwargs)
+
+
+def buffer_state_dict(rb: TensorDictReplayBuffer) -> dict:
+    """``rb.state_dict()`` with only the filled rows of the storage: TorchRL saves the whole
+    preallocated storage (a 1e6-slot BitFlip buffer is ~440 MB however little of it is used).
+    ``load_buffer_state_dict`` pads it back. A full (wrapped) buffer is saved as it is."""
+    state = rb.state_dict()
+    storage = state["_storage"]
+    rows, capacity = storage["_len"], rb.storage.max_size
+    if not isinstance(storage["_storage"], dict) or rows >= capacity:
+        return state
+    filled = _rows(storage["_storage"], lambda v: _filled(v, rows, capacity), rows)
+    return {**state, "_storage": {**storage, "_storage": filled, "_capacity": capacity}}
+
+
+def load_buffer_state_dict(rb: TensorDictReplayBuffer, state: dict) -> None:
+    """Load a ``buffer_state_dict`` (or a plain ``state_dict``) into ``rb``."""
+    storage = state["_storage"]
+    if "_capacity" in storage:
+        capacity, rows = storage["_capacity"], storage["_len"]
+        padded = _rows(storage["_storage"], lambda v: _padded(v, rows, capacity), capacity)
+        storage = {k: v for k, v in storage.items() if k != "_capacity"} | {"_storage": padded}
+        state = {**state, "_storage": storage}
+    rb.load_state_dict(state)
+
+
+def _rows(flat: dict, change, length: int) -> OrderedDict:
+    """A TensorDict's flat state dict with ``change`` applied to each entry and the batch size
+    in its ``_metadata`` (which TensorDict reads it from) set to ``length``."""
+    out = OrderedDict((k, change(v)) for k, v in flat.items())
+    out._metadata = OrderedDict(
+        (k, {**m, "batch_size": torch.Size([length, *m["batch_size"][1:]])})
+        for k, m in getattr(flat, "_metadata", {}).items()
+    )
+    return out
+
+
+def _filled(value, rows: int, capacity: int):
+    # clone: torch.save of a view writes the whole tensor it views
+    if isinstance(value, torch.Tensor) and value.ndim and value.shape[0] == capacity:
+        return value[:rows].clone()
+    return value
+
+
+def _padded(value, rows: int, capacity: int):
+    if isinstance(value, torch.Tensor) and value.ndim and value.shape[0] == rows:
+        full = value.new_zeros((capacity, *value.shape[1:]))
+        full[:rows] = value
+        return full
+    return value
 
 
 def _check(ok: bool, key: str, value, allowed: str) -> None:

@@ -44,9 +44,12 @@ logger:
   wandb:
     mode: offline       # offline, online or disabled
     project: chapter_trl
+    group: null         # W&B run group (a study sets <study>/<task>/<strategy>)
+    tags: []
 
 checkpoint:
   every_frames: 0       # also every this many frames (0: only at the end)
+  keep_final: true      # false: a finished run removes its checkpoint (a study keeps summary, logs, curve)
 
 hydra:
   run:

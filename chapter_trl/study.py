@@ -1,0 +1,168 @@
+"""One job of a study: a (cell, strategy, seed) turned into a recipe run in a folder of its own.
+
+A study is tasks x strategies x seeds. The sweep is hydra's: ``recipes/study.py`` is a hydra app
+whose sweeper enumerates (seed, cell, strategy) and whose launcher (joblib here, submitit on SLURM,
+Ray) runs the jobs. This module is what a job does: compose the cell's recipe config, name its
+folder from a hash of that config, skip it when the folder holds a finished run, resume it when
+it holds a checkpoint, train it otherwise. The loop never knows of a study; the report
+(``chapter_trl.report``) reads only the folders.
+
+Layout of a study folder::
+
+    study.yaml        the study's design (cells, strategies, seeds): what the report expects
+    runs/<cell>-<strategy>-s<seed>-<hash>/    a recipe run folder (config, summary, logs, curve)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from chapter_trl.checkpoint import POINTER, remove_checkpoints
+from chapter_trl.config import ConfigError, flatten, load_config, override_value
+from chapter_trl.replay import STRATEGIES, parse_strategy
+from chapter_trl.runlog import atomic_write_text
+
+# recipe name -> (module with make_agent, action kind)
+RECIPES = {
+    "dqn": ("chapter_trl.algos.dqn", "discrete"),
+    "ddpg": ("chapter_trl.algos.ddpg", "continuous"),
+}
+# keys that name where and how a run is written, not what it learns: left out of the hash
+HASH_FREE = ("run_dir", "resume", "logger.", "checkpoint.")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A study cell: one task under one recipe, with its strategies, seeds and own overrides."""
+
+    name: str
+    recipe: str
+    task: str
+    strategies: tuple[str, ...]
+    seeds: int
+    overrides: tuple[str, ...]
+
+
+def cells(study: DictConfig) -> dict[str, Cell]:
+    """The study's cells, checked: a bad recipe, strategy or seed count names the key."""
+    out = {}
+    for name, spec in study.cells.items():
+        key = f"study.cells.{name}"
+        recipe = spec.get("recipe", "dqn")
+        if recipe not in RECIPES:
+            raise ConfigError(
+                f"{key}.recipe={recipe!r} is not a recipe; one of {', '.join(RECIPES)}"
+            )
+        strategies = tuple(spec.get("strategies", STRATEGIES))
+        for strategy in strategies:
+            parse_strategy(strategy)  # raises naming the strategy
+        seeds = spec.get("seeds", study.seeds)
+        if not isinstance(seeds, int) or seeds < 1:
+            raise ConfigError(f"{key}.seeds={seeds!r} is not allowed; it must be an integer >= 1")
+        overrides = {
+            **flatten(_container(study.get("run"))),
+            **flatten(_container(spec.get("overrides"))),
+        }
+        out[str(name)] = Cell(
+            name=str(name),
+            recipe=recipe,
+            task=spec.get("task", str(name)),
+            strategies=strategies,
+            seeds=seeds,
+            overrides=tuple(f"{k}={override_value(v)}" for k, v in overrides.items()),
+        )
+    return out
+
+
+def config_hash(cfg: DictConfig) -> str:
+    """12 hex digits of the resolved config, without the keys in ``HASH_FREE`` and without unset
+    values (null, []): a key added later with such a default leaves every earlier run's name, and
+    so its place in a study, as it was. A key added with any other default renames every run."""
+    flat = flatten(OmegaConf.to_container(cfg, resolve=True))
+    kept = {k: v for k, v in flat.items() if v not in (None, []) and not k.startswith(HASH_FREE)}
+    text = json.dumps(kept, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def run_config(study: DictConfig, cell: Cell, strategy: str, seed: int) -> DictConfig:
+    """The recipe config of one job, with its run folder under ``<study.dir>/runs``."""
+    cfg = load_config(
+        cell.recipe,
+        [f"task={cell.task}", f"replay.strategy={strategy}", f"seed={seed}", *cell.overrides],
+    )
+    cfg.run_dir = str(
+        Path(study.dir) / "runs" / f"{cell.name}-{strategy}-s{seed}-{config_hash(cfg)}"
+    )
+    cfg.resume = "auto"
+    cfg.logger.wandb.group = f"{study.name}/{cell.name}/{strategy}"
+    cfg.logger.wandb.tags = [str(study.name), cell.task, strategy]
+    return cfg
+
+
+def finished(run_dir: Path) -> bool:
+    """A run that wrote its summary at the end of its budget (not one stopped by a signal)."""
+    path = Path(run_dir) / "summary.json"
+    return path.exists() and not json.loads(path.read_text()).get("stopped_early")
+
+
+def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
+    """Train one job of ``study`` unless it is done; a one-line account of what happened."""
+    all_cells = cells(study)
+    if cell not in all_cells:
+        raise ConfigError(
+            f"cell={cell!r} is not a cell of study {study.name!r}; one of {', '.join(all_cells)}"
+        )
+    c = all_cells[cell]
+    job = f"{cell} {strategy} seed {seed}"
+    if strategy not in c.strategies or seed >= c.seeds:
+        return f"{job}: not in the study (strategies {', '.join(c.strategies)}; {c.seeds} seeds)"
+    write_design(study)
+    cfg = run_config(study, c, strategy, seed)
+    run_dir = Path(cfg.run_dir)
+    if finished(run_dir):
+        if not cfg.checkpoint.keep_final:  # a kill between the summary and the clean-up left it
+            remove_checkpoints(run_dir)
+        return f"{job}: finished earlier, skipped ({run_dir})"
+    resumed = ""
+    if (run_dir / POINTER).exists():
+        resumed = f", resumed at frame {json.loads((run_dir / POINTER).read_text())['frames']}"
+    import importlib
+
+    from chapter_trl.loop import train
+
+    module, action = RECIPES[c.recipe]
+    summary = train(cfg, importlib.import_module(module).make_agent, action=action)
+    state = "stopped" if summary["stopped_early"] else "done"
+    return f"{job}: {state}{resumed}, {summary['frames']} frames ({run_dir})"
+
+
+def write_design(study: DictConfig) -> None:
+    """``<study.dir>/study.yaml``: the cells the report expects (the same text from every job)."""
+    folder = Path(study.dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    design = {
+        "name": str(study.name),
+        "cells": {
+            name: {
+                "recipe": c.recipe,
+                "task": c.task,
+                "strategies": list(c.strategies),
+                "seeds": c.seeds,
+                "overrides": list(c.overrides),
+            }
+            for name, c in cells(study).items()
+        },
+    }
+    text = OmegaConf.to_yaml(OmegaConf.create(design))
+    path = folder / "study.yaml"
+    if not path.exists() or path.read_text() != text:
+        atomic_write_text(path, text)
+
+
+def _container(node) -> dict:
+    return {} if node is None else OmegaConf.to_container(node, resolve=True)

@@ -1,0 +1,10 @@
+# A Ray cluster through hydra's Ray launcher (pip install hydra-ray-launcher): 1 CPU a job.
+# ray.init's address: hydra.launcher.ray.init.address=auto to join a running cluster.
+defaults:
+  - ray
+
+ray:
+  init:
+    address: null
+  remote:
+    num_cpus: 1

@@ -1,0 +1,22 @@
+# A study: hydra multirun over (seed, cell, strategy), one recipe run per job (chapter_trl/study.py).
+# The study file (study/<name>.yaml) names its cells and the sweep; a launcher config runs the jobs.
+defaults:
+  - study: paper
+  - override hydra/launcher: local   # local (joblib), slurm (submitit) or ray
+  - override hydra/job_logging: none
+  - override hydra/hydra_logging: none
+  - _self_
+
+# set by the sweeper, one value each per job
+seed: null
+cell: null
+strategy: null
+
+hydra:
+  mode: MULTIRUN
+  sweep:
+    dir: ${study.dir}/hydra   # hydra's multirun.yaml (and submitit's job logs)
+    subdir: .
+  output_subdir: null
+  job:
+    chdir: false

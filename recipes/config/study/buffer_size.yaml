@@ -1,0 +1,28 @@
+# @package _global_
+# The CER paper's claim: a large buffer hurts DQN and combined replay repairs it. Capacity 1e3 to
+# 1e6 for baseline and c on CartPole-v1 and LunarLander-v3, budgets as in study=paper.
+#   python recipes/study.py study=buffer_size
+study:
+  name: buffer_size
+  dir: benchmarks/results/buffer_size
+  seeds: 5
+  run:
+    stop_on_convergence: false
+    logger: {progress: false}
+    checkpoint: {every_frames: 10_000, keep_final: false}
+  cells:
+    CartPole-v1-cap1e3: {recipe: dqn, task: CartPole-v1, strategies: [baseline, c], overrides: {total_frames: 50_000, replay.capacity: 1_000}}
+    CartPole-v1-cap1e4: {recipe: dqn, task: CartPole-v1, strategies: [baseline, c], overrides: {total_frames: 50_000, replay.capacity: 10_000}}
+    CartPole-v1-cap1e5: {recipe: dqn, task: CartPole-v1, strategies: [baseline, c], overrides: {total_frames: 50_000, replay.capacity: 100_000}}
+    CartPole-v1-cap1e6: {recipe: dqn, task: CartPole-v1, strategies: [baseline, c], overrides: {total_frames: 50_000, replay.capacity: 1_000_000}}
+    LunarLander-v3-cap1e3: {recipe: dqn, task: LunarLander-v3, strategies: [baseline, c], overrides: {total_frames: 100_000, replay.capacity: 1_000}}
+    LunarLander-v3-cap1e4: {recipe: dqn, task: LunarLander-v3, strategies: [baseline, c], overrides: {total_frames: 100_000, replay.capacity: 10_000}}
+    LunarLander-v3-cap1e5: {recipe: dqn, task: LunarLander-v3, strategies: [baseline, c], overrides: {total_frames: 100_000, replay.capacity: 100_000}}
+    LunarLander-v3-cap1e6: {recipe: dqn, task: LunarLander-v3, strategies: [baseline, c], overrides: {total_frames: 100_000, replay.capacity: 1_000_000}}
+
+hydra:
+  sweeper:
+    params:
+      seed: range(5)
+      cell: CartPole-v1-cap1e3,CartPole-v1-cap1e4,CartPole-v1-cap1e5,CartPole-v1-cap1e6,LunarLander-v3-cap1e3,LunarLander-v3-cap1e4,LunarLander-v3-cap1e5,LunarLander-v3-cap1e6
+      strategy: baseline,c

@@ -1,0 +1,53 @@
+# @package _global_
+# The seed paper's question (which replay strategy learns fastest) with 5 seeds a cell: every
+# strategy gets the same budget per task, at or near rl-baselines3-zoo's step counts
+# (shared/reference/anchors.csv), and runs it in full (stop_on_convergence=false) so that every
+# run has a whole learning curve; convergence is still recorded when it happens.
+#   python recipes/study.py study=paper          then   python -m chapter_trl.report benchmarks/results/paper
+study:
+  name: paper
+  dir: benchmarks/results/paper
+  seeds: 5
+  run:                            # every run of the study
+    stop_on_convergence: false
+    logger: {progress: false}
+    checkpoint: {every_frames: 10_000, keep_final: false}
+  cells:                          # a cell: one task under one recipe; strategies default to all 8
+    CartPole-v1:                  # no goal version: the 4 strategies without H
+      recipe: dqn
+      strategies: [baseline, c, p, cp]
+      overrides: {total_frames: 50_000}
+    Acrobot-v1:
+      recipe: dqn
+      strategies: [baseline, c, p, cp]
+      overrides: {total_frames: 100_000}     # zoo hyperparameters: recipes/tuned/dqn/Acrobot-v1.yaml
+    BitFlip-20:                   # benchmarks/bitflip.py's settings, 2,500 frames a bit
+      recipe: dqn
+      overrides:
+        total_frames: 50_000
+        loss.gamma: 0.98
+        replay.batch_size: 256
+        optim.lr: 1.0e-3
+        target.hard_every: 500
+        exploration.eps_end: 0.02
+        exploration.annealing_frames: 5_000
+        eval.every_episodes: 50
+    MountainCar-v0-goal:          # scored at the eval goal on MountainCar-v0's threshold (-110)
+      recipe: dqn
+      overrides: {total_frames: 120_000}
+    Pendulum-v1-goal:             # scored at the eval goal: Pendulum's own reward
+      recipe: ddpg
+      overrides: {total_frames: 20_000}
+    FetchReach-v4:                # the robotics extra; recipes/tuned/ddpg/FetchReach-v4.yaml
+      recipe: ddpg
+      overrides: {total_frames: 10_000}
+    LunarLander-v3-goal:          # the slowest cell: last in each seed's round
+      recipe: dqn
+      overrides: {total_frames: 100_000}
+
+hydra:
+  sweeper:
+    params:                       # the first varies slowest: every cell gets seed 0 before seed 1
+      seed: range(5)
+      cell: CartPole-v1,Acrobot-v1,BitFlip-20,MountainCar-v0-goal,Pendulum-v1-goal,FetchReach-v4,LunarLander-v3-goal
+      strategy: baseline,c,p,h,cp,ch,ph,chp

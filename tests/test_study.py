@@ -1,0 +1,171 @@
+"""Studies on hydra's launchers: run folders named by config hash, finished runs skipped,
+interrupted ones resumed, and the shipped studies sweep exactly their cells."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from chapter_trl.config import CONFIG_DIR, ConfigError, load_config, validate
+from chapter_trl.study import cells, config_hash, run_config, run_job
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDIES = sorted(p.stem for p in (CONFIG_DIR / "study").glob("*.yaml"))
+
+
+def study_config(name: str, overrides=()):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("study", overrides=[f"study={name}", *overrides], return_hydra_config=True)
+
+
+def test_hash_names_what_is_learned_not_where_it_is_written():
+    base = load_config("dqn", ["task=CartPole-v1"])
+    same = load_config(
+        "dqn", ["task=CartPole-v1", "run_dir=elsewhere", "logger.progress=false", "resume=auto"]
+    )
+    assert config_hash(same) == config_hash(base)
+    assert config_hash(load_config("dqn", ["task=CartPole-v1", "optim.lr=1e-3"])) != config_hash(
+        base
+    )
+    assert config_hash(load_config("dqn", ["task=CartPole-v1", "seed=1"])) != config_hash(base)
+    # a key added with a null default keeps every earlier run's name
+    grown = OmegaConf.create(OmegaConf.to_container(base))
+    grown.replay.future_key = None
+    assert config_hash(grown) == config_hash(base)
+
+
+@pytest.mark.parametrize("name", STUDIES)
+def test_shipped_study_sweeps_its_cells_and_every_run_validates(name):
+    cfg = study_config(name)
+    study_cells = cells(cfg.study)
+    params = cfg.hydra.sweeper.params
+    assert params.cell.split(",") == list(study_cells)
+    assert set(params.strategy.split(",")) >= {
+        s for c in study_cells.values() for s in c.strategies
+    }
+    names = set()
+    for cell in study_cells.values():
+        for strategy in cell.strategies:
+            run = run_config(cfg.study, cell, strategy, seed=0)
+            validate(run, "discrete" if cell.recipe == "dqn" else "continuous")
+            assert run.replay.strategy == strategy and run.task == cell.task
+            assert run.checkpoint.keep_final is False and run.stop_on_convergence is False
+            names.add(Path(run.run_dir).name)
+    assert len(names) == sum(len(c.strategies) for c in study_cells.values())
+
+
+def test_paper_study_cells_and_budgets():
+    study = cells(study_config("paper").study)
+    non_h = ("baseline", "c", "p", "cp")
+    assert study["CartPole-v1"].strategies == study["Acrobot-v1"].strategies == non_h
+    for goal_cell in ("MountainCar-v0-goal", "LunarLander-v3-goal", "BitFlip-20"):
+        assert len(study[goal_cell].strategies) == 8
+    assert study["Pendulum-v1-goal"].recipe == study["FetchReach-v4"].recipe == "ddpg"
+    assert all(c.seeds == 5 for c in study.values())
+
+
+def test_jobs_outside_the_study_and_unknown_cells():
+    study = study_config("paper").study
+    assert "not in the study" in run_job(study, "CartPole-v1", "h", 0)
+    assert "not in the study" in run_job(study, "CartPole-v1", "c", 5)
+    with pytest.raises(ConfigError, match="cell='Nope'.*CartPole-v1"):
+        run_job(study, "Nope", "c", 0)
+
+
+def test_bad_cell_values_name_the_key():
+    study = OmegaConf.create(OmegaConf.to_container(study_config("smoke").study))
+    bad = OmegaConf.merge(study, {"cells": {"CartPole-v1": {"recipe": "ppo"}}})
+    with pytest.raises(ConfigError, match=r"study.cells.CartPole-v1.recipe='ppo'.*dqn, ddpg"):
+        cells(bad)
+    bad = OmegaConf.merge(study, {"cells": {"CartPole-v1": {"seeds": 0}}})
+    with pytest.raises(ConfigError, match=r"study.cells.CartPole-v1.seeds=0"):
+        cells(bad)
+
+
+def _study(tmp_path, *overrides, launcher="local"):
+    """The smoke study into tmp_path/study, in its own process group (so a kill takes its jobs)."""
+    command = [
+        sys.executable,
+        str(ROOT / "recipes" / "study.py"),
+        "study=smoke",
+        f"study.dir={tmp_path / 'study'}",
+        f"hydra/launcher={launcher}",
+        *overrides,
+    ]
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RL_WARNINGS": "False"}
+    return subprocess.Popen(
+        command,
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def _runs(tmp_path):
+    return sorted((tmp_path / "study" / "runs").glob("*"))
+
+
+def test_killed_study_run_again_finishes_without_redoing_finished_runs(tmp_path):
+    """SIGKILL the whole study once a run has finished and another holds a checkpoint; the same
+    command then skips the finished run (its summary untouched), resumes the interrupted one from
+    its checkpoint and runs the rest; each job's run ends with no checkpoint left."""
+    longer = ("study.run.total_frames=6144", "study.run.checkpoint.every_frames=512")
+    first = _study(tmp_path, *longer)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        done = [r for r in _runs(tmp_path) if (r / "summary.json").exists()]
+        midway = [
+            r
+            for r in _runs(tmp_path)
+            if (r / "checkpoint.json").exists() and not (r / "summary.json").exists()
+        ]
+        if done and midway:
+            break
+        assert first.poll() is None, first.communicate()[0][-3000:]
+        time.sleep(0.1)
+    else:
+        pytest.fail("no moment with one run finished and another midway")
+    os.killpg(first.pid, signal.SIGKILL)
+    first.wait()
+    before = {r.name: (r / "summary.json").stat().st_mtime_ns for r in done}
+
+    second = _study(tmp_path, *longer)
+    out, _ = second.communicate(timeout=600)
+    assert second.returncode == 0, out[-3000:]
+    runs = _runs(tmp_path)
+    assert len(runs) == 4  # 2 strategies x 2 seeds, each in one folder
+    for run in runs:
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["frames"] >= 6144 and not summary["stopped_early"]
+        assert not (run / "checkpoint.json").exists() and not (run / "checkpoints").exists()
+    for name, mtime in before.items():
+        assert (tmp_path / "study" / "runs" / name / "summary.json").stat().st_mtime_ns == mtime
+        assert f"finished earlier, skipped ({tmp_path / 'study' / 'runs' / name})" in out
+    assert "resumed at frame" in out
+    assert (tmp_path / "study" / "study.yaml").exists()
+
+
+def test_submitit_local_launcher_runs_the_jobs(tmp_path):
+    """hydra's submitit launcher (its local executor, as on SLURM but in subprocesses)."""
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    proc = _study(tmp_path, "seed=0", launcher="submitit_local")
+    out, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, out[-3000:]
+    runs = _runs(tmp_path)
+    assert sorted(r.name.rsplit("-", 1)[0] for r in runs) == [
+        "CartPole-v1-baseline-s0",
+        "CartPole-v1-c-s0",
+    ]
+    assert all((r / "summary.json").exists() for r in runs)
