@@ -1,0 +1,709 @@
+"""``python -m chapter_trl.report <study folder>``: ``report.md`` and its figures, from run folders.
+
+Everything in the report is read from what the study wrote: ``study.yaml`` (the cells it expects)
+and each run folder's ``config.yaml``, ``summary.json`` and logged scalars. Nothing is re-run, so
+a study still under way reports what has finished and lists the rest as missing.
+
+Statistics (seeds are few, so each figure says how it was made):
+- steps and episodes to convergence: median over seeds with a 95% percentile-bootstrap CI. With up
+  to ``EXACT_MAX_SEEDS`` seeds the bootstrap distribution is computed exactly (every multiset of
+  resampled seeds with its multinomial weight), so the CI has no Monte-Carlo noise. A run that
+  did not converge counts at its budget (frames, or the episodes it ran) and the cell is marked.
+- normalised score of a run: the area under its eval curve over the budget (the last eval so far
+  at each of 201 points from 0 to the budget, the random policy's score before the first eval),
+  scaled so that 0 is the random policy and 1 the task's threshold. It rewards learning fast and
+  staying there. The random policy's score is the mean return of the training episodes that ended
+  within the uniform-random warm-up (pooled over the cell's runs); 0 on success-rate tasks.
+- per technique (C, P, H): rliable's probability of improvement of "with" over "without" on
+  matched cells (same task, same other letters, same seeds), and the geometric mean ratio of
+  steps to convergence, each with a stratified-bootstrap 95% CI.
+- across tasks: rliable's IQM of the normalised score with stratified-bootstrap CIs, and
+  performance profiles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import math
+import warnings
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from chapter_trl.replay import STRATEGIES, parse_strategy
+from chapter_trl.runlog import atomic_write_text
+
+CI_LEVEL = 0.95
+EXACT_MAX_SEEDS = 8
+BOOTSTRAP_REPS = 2000
+MARK = "†"  # the cell holds a run that did not converge, counted at its budget
+SEED_TABLE = Path(__file__).with_name("reference") / "seed_table1.csv"
+# our cell -> the seed paper's column (its Table 1 reports episodes to convergence)
+SEED_COLUMNS = {
+    "CartPole-v1": "CartPole-v0",
+    "MountainCar-v0-goal": "MountainCar-v0",
+    "LunarLander-v3-goal": "LunarLander-v2",
+}
+UNITS = {"steps": "env steps to convergence", "episodes": "episodes to convergence"}
+
+
+@dataclass
+class Run:
+    """One finished run of a study, as its folder records it."""
+
+    cell: str
+    strategy: str
+    seed: int
+    folder: Path
+    summary: dict
+    budget: int  # total_frames
+    warmup: int  # init_random_frames: uniform random actions
+    eval_frames: np.ndarray
+    eval_scores: np.ndarray
+    random_returns: list[float]
+
+    def to_convergence(self, unit: str) -> tuple[float, bool]:
+        """(steps or episodes to convergence, censored?): at the budget when it never converged."""
+        s = self.summary
+        if s["converged"]:
+            return float(
+                s["steps_to_convergence" if unit == "steps" else "episodes_to_convergence"]
+            ), False
+        return float(self.budget if unit == "steps" else s["episodes"]), True
+
+
+@dataclass
+class Design:
+    name: str
+    cells: dict[str, dict]  # name -> recipe, task, strategies, seeds, overrides
+
+    def applies(self, cell: str, strategy: str) -> bool:
+        return strategy in self.cells[cell]["strategies"]
+
+
+@dataclass
+class CellStat:
+    median: float
+    lo: float
+    hi: float
+    converged: int
+    n: int
+
+    @property
+    def censored(self) -> bool:
+        return self.converged < self.n
+
+
+# ---------------------------------------------------------------------------- reading the folders
+
+
+def read_scalar(folder: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, values) of one logged scalar (TorchRL's CSVLogger: ``step,value`` lines)."""
+    path = folder / "logs" / "scalars" / f"{name}.csv"
+    if not path.exists():
+        return np.zeros(0), np.zeros(0)
+    rows = [r for r in csv.reader(path.open()) if len(r) == 2]
+    data = np.array([[float(a), float(b)] for a, b in rows]).reshape(-1, 2)
+    return data[:, 0], data[:, 1]
+
+
+def load_design(study_dir: Path) -> Design:
+    path = study_dir / "study.yaml"
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path} is missing: is {study_dir} a study folder (recipes/study.py)?"
+        )
+    raw = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    return Design(raw["name"], raw["cells"])
+
+
+def parse_folder_name(name: str, design: Design) -> tuple[str, str, int] | None:
+    """``<cell>-<strategy>-s<seed>-<hash>`` -> (cell, strategy, seed); None if not one of ours."""
+    for cell in sorted(design.cells, key=len, reverse=True):
+        if not name.startswith(cell + "-"):
+            continue
+        parts = name[len(cell) + 1 :].split("-")
+        if len(parts) == 3 and parts[1][:1] == "s" and parts[1][1:].isdigit():
+            return cell, parts[0], int(parts[1][1:])
+    return None
+
+
+def load_run(folder: Path, cell: str, strategy: str, seed: int) -> Run:
+    summary = json.loads((folder / "summary.json").read_text())
+    cfg = OmegaConf.load(folder / "config.yaml")
+    metric = "success_rate" if summary["metric"] == "success" else "mean_return"
+    steps, frames = read_scalar(folder, "eval/frames")
+    eval_steps, scores = read_scalar(folder, f"eval/{metric}")
+    by_episode = dict(zip(steps.tolist(), frames.tolist()))
+    keep = [i for i, e in enumerate(eval_steps.tolist()) if e in by_episode]
+    _, lengths = read_scalar(folder, "train/episode_length")
+    _, returns = read_scalar(folder, "train/episode_return")
+    warmup = int(cfg.collector.init_random_frames)
+    ended = np.cumsum(lengths) if len(lengths) else np.zeros(0)
+    random_returns = returns[: len(ended)][ended <= warmup].tolist() if len(returns) else []
+    return Run(
+        cell=cell,
+        strategy=strategy,
+        seed=seed,
+        folder=folder,
+        summary=summary,
+        budget=int(cfg.total_frames),
+        warmup=warmup,
+        eval_frames=np.array([by_episode[eval_steps[i]] for i in keep]),
+        eval_scores=scores[keep],
+        random_returns=random_returns,
+    )
+
+
+def load_runs(study_dir: Path, design: Design) -> tuple[dict[tuple[str, str, int], Run], list[str]]:
+    """The finished runs by (cell, strategy, seed), and notes on the folders that were not used."""
+    runs: dict[tuple[str, str, int], Run] = {}
+    notes = []
+    for folder in sorted((study_dir / "runs").glob("*")):
+        key = parse_folder_name(folder.name, design)
+        if key is None or not folder.is_dir():
+            notes.append(f"`{folder.name}`: not a run of this study's cells, ignored")
+            continue
+        summary = folder / "summary.json"
+        if not summary.exists() or json.loads(summary.read_text()).get("stopped_early"):
+            notes.append(f"`{folder.name}`: not finished (in progress or interrupted)")
+            continue
+        if key in runs:  # the same job under another config hash: keep the newest
+            older, newer = sorted(
+                [runs[key].folder, folder], key=lambda f: (f / "summary.json").stat().st_mtime
+            )
+            notes.append(f"`{older.name}`: an older run of the same job (config changed), ignored")
+            if newer != folder:
+                continue
+        runs[key] = load_run(folder, *key)
+    return runs, notes
+
+
+# ---------------------------------------------------------------------------- statistics
+
+
+def bootstrap_medians(values) -> tuple[np.ndarray, np.ndarray]:
+    """The bootstrap distribution of the median of ``values``: (medians, probabilities).
+
+    Exact for up to ``EXACT_MAX_SEEDS`` values: every multiset of n draws with replacement,
+    weighted by its multinomial probability. Beyond that, 20,000 resamples (seeded)."""
+    x = np.asarray(values, dtype=float)
+    n = len(x)
+    if n <= EXACT_MAX_SEEDS:
+        medians, weights = [], []
+        log_total = n * math.log(n)
+        for combo in itertools.combinations_with_replacement(range(n), n):
+            counts = Counter(combo).values()
+            log_w = math.lgamma(n + 1) - sum(math.lgamma(c + 1) for c in counts) - log_total
+            medians.append(np.median(x[list(combo)]))
+            weights.append(math.exp(log_w))
+        return np.array(medians), np.array(weights)
+    rng = np.random.default_rng(0)
+    draws = np.median(x[rng.integers(0, n, size=(20_000, n))], axis=1)
+    return draws, np.full(len(draws), 1 / len(draws))
+
+
+def median_ci(values, level: float = CI_LEVEL) -> tuple[float, float, float]:
+    """(median, lower, upper): the percentile-bootstrap CI, ends at the (1-level)/2 and
+    (1+level)/2 quantiles (the smallest value whose cumulative probability reaches each)."""
+    medians, probs = bootstrap_medians(values)
+    order = np.argsort(medians, kind="stable")
+    sorted_medians, cdf = medians[order], np.cumsum(probs[order])
+
+    def quantile(q: float) -> float:
+        return float(sorted_medians[min(np.searchsorted(cdf, q - 1e-12), len(cdf) - 1)])
+
+    return float(np.median(values)), quantile((1 - level) / 2), quantile((1 + level) / 2)
+
+
+def cell_stats(design: Design, runs, unit: str) -> dict[str, dict[str, CellStat | None]]:
+    """{strategy: {cell: CellStat, or None where the strategy applies but nothing finished}};
+    a strategy that does not apply to a cell has no entry for it (N/A)."""
+    table: dict[str, dict[str, CellStat | None]] = {}
+    for strategy in STRATEGIES:
+        row = {}
+        for cell in design.cells:
+            if not design.applies(cell, strategy):
+                continue
+            found = [r for (c, s, _), r in sorted(runs.items()) if c == cell and s == strategy]
+            if not found:
+                row[cell] = None
+                continue
+            values = [r.to_convergence(unit) for r in found]
+            median, lo, hi = median_ci([v for v, _ in values])
+            converged = sum(not censored for _, censored in values)
+            row[cell] = CellStat(median, lo, hi, converged, len(found))
+        table[strategy] = row
+    return table
+
+
+def random_score(cell_runs: list[Run]) -> float | None:
+    if cell_runs and cell_runs[0].summary["metric"] == "success":
+        return 0.0
+    pooled = [x for r in cell_runs for x in r.random_returns]
+    return float(np.mean(pooled)) if pooled else None
+
+
+def normalised_auc(run: Run, random: float, points: int = 201) -> float:
+    """Mean over the budget of the last eval so far, 0 = ``random``, 1 = the threshold."""
+    threshold = run.summary["threshold"]
+    curve = _curve(run, np.linspace(0, run.budget, points))
+    curve = np.where(np.isnan(curve), random, curve)
+    return float(np.mean((curve - random) / (threshold - random)))
+
+
+def normalised_scores(design: Design, runs) -> tuple[dict, dict[str, float | None]]:
+    randoms = {
+        cell: random_score([r for (c, _, _), r in runs.items() if c == cell])
+        for cell in design.cells
+    }
+    scores = {
+        key: normalised_auc(run, randoms[key[0]])
+        for key, run in runs.items()
+        if randoms[key[0]] is not None
+    }
+    return scores, randoms
+
+
+# ---------------------------------------------------------------------------- the report's parts
+
+
+def _fmt(value: float) -> str:
+    return f"{value:,.0f}" if abs(value) >= 100 or value == int(value) else f"{value:.3g}"
+
+
+def _stat_text(stat: CellStat | None) -> str:
+    if stat is None:
+        return "missing"
+    mark = MARK if stat.censored else ""
+    return f"{_fmt(stat.median)}{mark} [{_fmt(stat.lo)}, {_fmt(stat.hi)}] {stat.converged}/{stat.n}"
+
+
+def read_seed_table(path: Path = SEED_TABLE) -> dict[str, dict[str, str]]:
+    """{our strategy: {seed column: the number as printed}} from the seed paper's Table 1."""
+    lines = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
+    out = {}
+    for row in csv.DictReader(lines):
+        letters = parse_strategy(row.pop("strategy"))
+        name = next(s for s in STRATEGIES if parse_strategy(s) == letters)
+        out[name] = row
+    return out
+
+
+def convergence_table(design: Design, runs, unit: str, seed_table=None) -> str:
+    stats = cell_stats(design, runs, unit)
+    header, align = ["strategy"], ["---"]
+    for cell in design.cells:
+        header.append(cell)
+        align.append("---")
+        if seed_table and cell in SEED_COLUMNS:
+            header.append(f"seed paper: {SEED_COLUMNS[cell]}")
+            align.append("---:")
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(align) + " |"]
+    for strategy in STRATEGIES:
+        row = [f"`{strategy}`"]
+        for cell in design.cells:
+            row.append(_stat_text(stats[strategy][cell]) if cell in stats[strategy] else "N/A")
+            if seed_table and cell in SEED_COLUMNS:
+                row.append(seed_table.get(strategy, {}).get(SEED_COLUMNS[cell], ""))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def _curve(run: Run, grid: np.ndarray) -> np.ndarray:
+    """The last eval so far at each grid point (NaN before the first eval)."""
+    idx = np.searchsorted(run.eval_frames, grid, side="right") - 1
+    out = np.full(len(grid), np.nan)
+    ok = idx >= 0
+    out[ok] = run.eval_scores[idx[ok]]
+    return out
+
+
+def plot_curves(design: Design, runs, fig_dir: Path) -> list[tuple[str, Path]]:
+    """Per cell: eval score against env steps, mean and a band of one std across seeds, one
+    panel a strategy plus an overlay of all."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = []
+    for cell, spec in design.cells.items():
+        cell_runs = {
+            s: [r for (c, s2, _), r in sorted(runs.items()) if c == cell and s2 == s]
+            for s in spec["strategies"]
+        }
+        if not any(cell_runs.values()):
+            continue
+        budget = max(r.budget for rs in cell_runs.values() for r in rs)
+        grid = np.linspace(0, budget, 201)
+        n = len(spec["strategies"]) + 1
+        cols = min(n, 5)
+        rows = math.ceil(n / cols)
+        fig, axes = plt.subplots(
+            rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False, sharex=True, sharey=True
+        )
+        overlay = axes.flat[0]
+        any_run = next(r for rs in cell_runs.values() for r in rs)
+        ylabel = "eval success rate" if any_run.summary["metric"] == "success" else "eval return"
+        for i, (strategy, rs) in enumerate(cell_runs.items()):
+            ax = axes.flat[i + 1]
+            ax.set_title(f"{strategy} ({len(rs)} seeds)", fontsize=9)
+            if not rs:
+                continue
+            curves = np.array([_curve(r, grid) for r in rs])
+            with warnings.catch_warnings():  # grid points before any seed's first eval: NaN
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean, std = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
+            color = f"C{i}"
+            for ax_ in (ax, overlay):
+                ax_.plot(grid, mean, color=color, lw=1.2, label=strategy)
+                ax_.fill_between(grid, mean - std, mean + std, color=color, alpha=0.2, lw=0)
+            ax.axhline(any_run.summary["threshold"], color="k", ls="--", lw=0.7)
+        overlay.axhline(any_run.summary["threshold"], color="k", ls="--", lw=0.7)
+        overlay.set_title("all strategies", fontsize=9)
+        overlay.legend(fontsize=7, loc="best")
+        for ax in axes.flat[n:]:
+            ax.axis("off")
+        for ax in axes[-1]:
+            ax.set_xlabel("env steps", fontsize=8)
+        for ax in axes[:, 0]:
+            ax.set_ylabel(ylabel, fontsize=8)
+        fig.suptitle(f"{cell}: mean over seeds, band = 1 std", fontsize=10)
+        fig.tight_layout()
+        path = fig_dir / f"curves_{cell}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        out.append((cell, path))
+    return out
+
+
+def _common_seeds(keys: list[tuple[str, str]], runs) -> list[int]:
+    sets = [{seed for (c, s, seed) in runs if (c, s) == key} for key in keys]
+    return sorted(set.intersection(*sets)) if sets else []
+
+
+def technique_effects(design: Design, runs, scores) -> str:
+    """C, P, H: with against without on matched cells, as rliable's probability of improvement
+    (of the normalised score) and the geometric mean ratio of steps to convergence."""
+    from rliable import metrics
+
+    lines = [
+        "| technique | matched cells | seeds each | P(with > without) [95% CI] "
+        "| steps to convergence, with / without [95% CI] |",
+        "| --- | --- | ---: | --- | --- |",
+    ]
+    skipped = []
+    for letter in "cph":
+        pairs = []
+        for cell, spec in design.cells.items():
+            for strategy in spec["strategies"]:
+                letters = parse_strategy(strategy)
+                if letter in letters:
+                    continue
+                with_name = _strategy_name(letters | {letter})
+                if with_name in spec["strategies"]:
+                    pairs.append((cell, strategy, with_name))
+        usable = []
+        for cell, without, with_ in pairs:
+            seeds = _common_seeds([(cell, without), (cell, with_)], runs)
+            if len(seeds) >= 2 and all(
+                (cell, s, seed) in scores for s in (without, with_) for seed in seeds
+            ):
+                usable.append((cell, without, with_, seeds))
+            else:
+                skipped.append(f"{cell} {without} -> {with_} ({len(seeds)} matched seeds)")
+        if not usable:
+            lines.append(f"| {letter.upper()} | none with 2+ matched seeds | | | |")
+            continue
+        n = min(len(seeds) for *_, seeds in usable)
+
+        def score(c, s, seed):
+            return scores[(c, s, seed)]
+
+        def steps(c, s, seed):
+            return runs[(c, s, seed)].to_convergence("steps")[0]
+
+        with_scores, without_scores = _matched(usable, n, 1, score), _matched(usable, n, 0, score)
+        p, lo, hi = _interval((with_scores, without_scores), metrics.probability_of_improvement)
+        with_steps, without_steps = _matched(usable, n, 1, steps), _matched(usable, n, 0, steps)
+        r, rlo, rhi = _interval(
+            (with_steps, without_steps), lambda a, b: math.exp(np.mean(np.log(a / b)))
+        )
+        lines.append(
+            f"| {letter.upper()} | {len(usable)} | {n} | {p:.2f} [{lo:.2f}, {hi:.2f}] "
+            f"| {r:.2f} [{rlo:.2f}, {rhi:.2f}] |"
+        )
+    if skipped:
+        lines.append("")
+        lines.append("Matched cells left out (fewer than 2 seeds of both): " + "; ".join(skipped))
+    return "\n".join(lines)
+
+
+def _interval(scores, func) -> tuple[float, float, float]:
+    """(point, lower, upper) of ``func`` with rliable's stratified bootstrap (95%, seeded).
+    ``scores``: a runs x tasks matrix, or a tuple of them (resampled independently)."""
+    from rliable import library as rly
+
+    with warnings.catch_warnings():  # arch's notice on RandomState
+        warnings.simplefilter("ignore", FutureWarning)
+        point, ci = rly.get_interval_estimates(
+            {"x": scores},
+            lambda *m: np.array([func(*m)]),
+            reps=BOOTSTRAP_REPS,
+            random_state=np.random.RandomState(0),
+        )
+    lo, hi = np.ravel(ci["x"])
+    return float(np.ravel(point["x"])[0]), float(lo), float(hi)
+
+
+def _matched(usable, n: int, side: int, value) -> np.ndarray:
+    """seeds x matched cells of ``value(cell, strategy, seed)``; side 0 = without, 1 = with."""
+    return np.array(
+        [[value(c, pair[side], seeds[k]) for c, *pair, seeds in usable] for k in range(n)]
+    )
+
+
+def _strategy_name(letters: frozenset[str]) -> str:
+    return next(s for s in STRATEGIES if parse_strategy(s) == letters)
+
+
+def aggregate(design: Design, runs, scores, fig_dir: Path) -> str:
+    """IQM of the normalised score with stratified-bootstrap CIs, and performance profiles, over
+    two groups of cells: those where all 8 strategies apply, and all cells for the 4 without H."""
+    from rliable import metrics
+
+    groups = [
+        (
+            "cells with all 8 strategies",
+            [c for c, spec in design.cells.items() if set(spec["strategies"]) == set(STRATEGIES)],
+            STRATEGIES,
+        ),
+        (
+            "all cells, strategies without H",
+            list(design.cells),
+            [s for s in STRATEGIES if "h" not in parse_strategy(s)],
+        ),
+    ]
+    out = []
+    for title, group_cells, strategies in groups:
+        group_cells = [c for c in group_cells if all(design.applies(c, s) for s in strategies)]
+        score_dict = {}
+        for strategy in strategies:
+            seeds = _common_seeds([(c, strategy) for c in group_cells], runs)
+            seeds = [s for s in seeds if all((c, strategy, s) in scores for c in group_cells)]
+            if len(seeds) >= 2 and group_cells:
+                score_dict[strategy] = np.array(
+                    [[scores[(c, strategy, s)] for c in group_cells] for s in seeds]
+                )
+        out += [f"### IQM of the normalised score: {title}", ""]
+        out.append(f"Cells: {', '.join(group_cells) or 'none'}.")
+        if not score_dict:
+            out += ["Not enough runs yet (each strategy needs 2+ seeds in every cell).", ""]
+            continue
+        out.append("")
+        out.append("| strategy | seeds | IQM [95% CI] |")
+        out.append("| --- | ---: | --- |")
+        for strategy, matrix in score_dict.items():
+            point, lo, hi = _interval(matrix, metrics.aggregate_iqm)
+            out.append(f"| `{strategy}` | {matrix.shape[0]} | {point:.2f} [{lo:.2f}, {hi:.2f}] |")
+        missing = [s for s in strategies if s not in score_dict]
+        if missing:
+            out.append("")
+            out.append(
+                f"Left out (fewer than 2 seeds finished in every cell): {', '.join(missing)}."
+            )
+        path = _plot_profiles(score_dict, fig_dir / f"profiles_{len(strategies)}.png", title)
+        out.append("")
+        out.append(f"![performance profiles]({path.parent.name}/{path.name})")
+        out.append("")
+    return "\n".join(out)
+
+
+def _plot_profiles(score_dict, path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import library as rly
+
+    taus = np.linspace(-0.25, 1.25, 61)
+    with warnings.catch_warnings():  # arch's notice on RandomState
+        warnings.simplefilter("ignore", FutureWarning)
+        profiles, cis = rly.create_performance_profile(score_dict, taus, reps=BOOTSTRAP_REPS)
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for i, (strategy, profile) in enumerate(profiles.items()):
+        ax.plot(taus, profile, color=f"C{i}", label=strategy)
+        ax.fill_between(taus, cis[strategy][0], cis[strategy][1], color=f"C{i}", alpha=0.15, lw=0)
+    ax.set_xlabel(r"normalised score $\tau$ (0 random, 1 threshold)")
+    ax.set_ylabel(r"fraction of runs with score > $\tau$")
+    ax.set_title(f"performance profiles: {title}", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
+    """Cells of one task that differ in ``replay.capacity``: steps to convergence and normalised
+    score against the capacity, one line a strategy (the CER paper's buffer-size figure)."""
+    by_task: dict[str, list[tuple[int, str]]] = {}
+    for cell, spec in design.cells.items():
+        caps = [o.split("=", 1)[1] for o in spec["overrides"] if o.startswith("replay.capacity=")]
+        if caps:
+            by_task.setdefault(spec["task"], []).append((int(float(caps[-1])), cell))
+    by_task = {t: sorted(v) for t, v in by_task.items() if len(v) > 1}
+    if not by_task:
+        return ""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = ["## Buffer size", ""]
+    fig, axes = plt.subplots(2, len(by_task), figsize=(4.5 * len(by_task), 6), squeeze=False)
+    for j, (task, caps) in enumerate(by_task.items()):
+        strategies = [s for s in STRATEGIES if all(design.applies(c, s) for _, c in caps)]
+        out.append(f"### {task}")
+        out.append("")
+        out.append("| strategy | " + " | ".join(f"capacity {c:,}" for c, _ in caps) + " |")
+        out.append("| --- |" + " --- |" * len(caps))
+        steps = cell_stats(design, runs, "steps")
+        for i, strategy in enumerate(strategies):
+            cells_text = []
+            xs, med, lo, hi, auc = [], [], [], [], []
+            for cap, cell in caps:
+                stat = steps[strategy].get(cell)
+                mine = [scores[k] for k in scores if k[0] == cell and k[1] == strategy]
+                text = _stat_text(stat)
+                if mine:
+                    text += f"; score {np.mean(mine):.2f}"
+                cells_text.append(text)
+                if stat is not None:
+                    xs.append(cap)
+                    med.append(stat.median)
+                    lo.append(stat.median - stat.lo)
+                    hi.append(stat.hi - stat.median)
+                    auc.append(np.mean(mine) if mine else np.nan)
+            out.append(f"| `{strategy}` | " + " | ".join(cells_text) + " |")
+            if xs:
+                axes[0, j].errorbar(
+                    xs, med, yerr=[lo, hi], marker="o", capsize=3, color=f"C{i}", label=strategy
+                )
+                axes[1, j].plot(xs, auc, marker="o", color=f"C{i}", label=strategy)
+        out.append("")
+        for ax in axes[:, j]:
+            ax.set_xscale("log")
+            ax.set_xlabel("replay capacity")
+            ax.legend(fontsize=7)
+        axes[0, j].set_ylabel("steps to convergence (median, 95% CI)")
+        axes[1, j].set_ylabel("normalised score (mean over seeds)")
+        axes[0, j].set_title(task, fontsize=10)
+    fig.tight_layout()
+    path = fig_dir / "buffer_size.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    out.append(
+        "Cells: steps to convergence as in Table 1; score = normalised score, mean over seeds."
+    )
+    out.append("")
+    out.append(f"![buffer size]({path.parent.name}/{path.name})")
+    return "\n".join(out)
+
+
+def missing_runs(design: Design, runs) -> list[str]:
+    out = []
+    for cell, spec in design.cells.items():
+        for strategy in spec["strategies"]:
+            seeds = [s for s in range(spec["seeds"]) if (cell, strategy, s) not in runs]
+            if seeds:
+                out.append(f"{cell} `{strategy}`: seeds {', '.join(map(str, seeds))}")
+    return out
+
+
+def write_report(study_dir: Path, seed_table: Path | None = SEED_TABLE) -> Path:
+    """Write ``<study_dir>/report.md`` and ``<study_dir>/figures/``; returns the report's path."""
+    study_dir = Path(study_dir)
+    design = load_design(study_dir)
+    runs, notes = load_runs(study_dir, design)
+    fig_dir = study_dir / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    seeds = seed_table and read_seed_table(seed_table)
+    scores, randoms = normalised_scores(design, runs)
+    expected = sum(len(s["strategies"]) * s["seeds"] for s in design.cells.values())
+    missing = missing_runs(design, runs)
+    parts = [
+        f"# Study `{design.name}`",
+        "",
+        f"Made by `python -m chapter_trl.report {study_dir}` from the run folders under "
+        f"`{study_dir}/runs` ({len(runs)} of {expected} runs finished). Run or complete the "
+        f"study with `python recipes/study.py study={design.name}`.",
+        "",
+        "## Convergence (the seed paper's Table 1)",
+        "",
+        "Each cell: median over seeds [95% bootstrap CI] and the seeds that converged (an eval "
+        "reaching the task's threshold, confirmed over fresh episodes). "
+        f"{MARK}: a run that did not converge counts at its budget. N/A: the strategy does not "
+        "apply (no goal version of the task). The seed paper's columns (one seed, CartPole-v0 "
+        "solved at 200, LunarLander-v2; N/A there = not run or did not converge) are beside ours.",
+        "",
+        f"### {UNITS['episodes'].capitalize()}",
+        "",
+        convergence_table(design, runs, "episodes", seeds),
+        "",
+        f"### {UNITS['steps'].capitalize()}",
+        "",
+        convergence_table(design, runs, "steps"),
+        "",
+        "## Learning curves",
+        "",
+    ]
+    for cell, path in plot_curves(design, runs, fig_dir):
+        parts += [f"![{cell}]({path.parent.name}/{path.name})", ""]
+    parts += [
+        "## Normalised score",
+        "",
+        "Area under the eval curve over the budget, 0 = the random policy, 1 = the threshold "
+        "(see `chapter_trl/report.py`). Random policy's score per cell: "
+        + ", ".join(f"{c} {v:.1f}" if v is not None else f"{c} unknown" for c, v in randoms.items())
+        + ".",
+        "",
+        "## Per technique",
+        "",
+        technique_effects(design, runs, scores),
+        "",
+        "## Across tasks",
+        "",
+        aggregate(design, runs, scores, fig_dir),
+        "",
+    ]
+    sweep = capacity_sweep(design, runs, scores, fig_dir)
+    if sweep:
+        parts += [sweep, ""]
+    parts += ["## Missing", ""]
+    parts += [f"- {m}" for m in missing] or ["Nothing: every cell has all its seeds."]
+    if notes:
+        parts += ["", "Folders not used:", ""] + [f"- {n}" for n in notes]
+    path = study_dir / "report.md"
+    atomic_write_text(path, "\n".join(parts) + "\n")
+    return path
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("study_dir", type=Path, help="a study folder (study.dir)")
+    parser.add_argument("--no-seed-table", action="store_true", help="leave the seed paper out")
+    args = parser.parse_args(argv)
+    path = write_report(args.study_dir, None if args.no_seed_table else SEED_TABLE)
+    print(path)
+
+
+if __name__ == "__main__":
+    main()

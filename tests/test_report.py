@@ -1,0 +1,237 @@
+"""The study report on a synthetic study folder: known runs in, checked numbers out."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from chapter_trl.report import (
+    MARK,
+    cell_stats,
+    load_design,
+    load_runs,
+    median_ci,
+    normalised_auc,
+    normalised_scores,
+    technique_effects,
+    write_report,
+)
+
+BUDGET = 1000
+WARMUP = 100
+
+
+def exact_percentile_ci(values, level=0.95):
+    """The percentile bootstrap CI of the median by brute force: all n^n ordered resamples."""
+    x = np.asarray(values, float)
+    n = len(x)
+    medians = np.sort([np.median(x[list(i)]) for i in itertools.product(range(n), repeat=n)])
+    cdf = np.arange(1, len(medians) + 1) / len(medians)
+    lo = medians[np.searchsorted(cdf, (1 - level) / 2 - 1e-12)]
+    hi = medians[np.searchsorted(cdf, (1 + level) / 2 - 1e-12)]
+    return lo, hi
+
+
+def binomial_ci(values, level=0.95):
+    """For odd n the bootstrap median is an order statistic: P(M <= x_(k)) = P(Bin(n, k/n) >= m)."""
+    x = np.sort(np.asarray(values, float))
+    n, m = len(x), (len(x) + 1) // 2
+
+    def cdf(k):
+        p = k / n
+        return sum(math.comb(n, j) * p**j * (1 - p) ** (n - j) for j in range(m, n + 1))
+
+    lo = next(x[k - 1] for k in range(1, n + 1) if cdf(k) >= (1 - level) / 2 - 1e-12)
+    hi = next(x[k - 1] for k in range(1, n + 1) if cdf(k) >= (1 + level) / 2 - 1e-12)
+    return lo, hi
+
+
+@pytest.mark.parametrize(
+    "values", [[5, 1, 9], [3, 3, 8, 1, 7], [10, 20, 30, 40], [1, 2, 2, 5, 9, 11], [4.0]]
+)
+def test_median_ci_is_the_exact_percentile_bootstrap(values):
+    median, lo, hi = median_ci(values)
+    assert median == np.median(values)
+    if len(values) <= 6:
+        assert (lo, hi) == pytest.approx(exact_percentile_ci(values))
+    if len(values) % 2:
+        assert (lo, hi) == pytest.approx(binomial_ci(values))
+
+
+def test_median_ci_beyond_exact_is_close_to_the_formula():
+    values = [float(v) for v in range(1, 12)]  # 11 seeds: Monte Carlo
+    _, lo, hi = median_ci(values)
+    assert (lo, hi) == pytest.approx(binomial_ci(values))
+
+
+def write_run(
+    root: Path,
+    cell,
+    strategy,
+    seed,
+    *,
+    converged_at,
+    eval_curve,
+    threshold=1.0,
+    episodes=40,
+    random_returns=(0.0, 0.0),
+    metric="return",
+    stopped=False,
+    tag="0",
+):
+    """A run folder as the loop writes it: config, summary, eval and train scalars."""
+    folder = root / "runs" / f"{cell}-{strategy}-s{seed}-{tag * 12}"
+    (folder / "logs" / "scalars" / "eval").mkdir(parents=True)
+    (folder / "logs" / "scalars" / "train").mkdir(parents=True)
+    OmegaConf.save(
+        OmegaConf.create({"total_frames": BUDGET, "collector": {"init_random_frames": WARMUP}}),
+        folder / "config.yaml",
+    )
+    summary = {
+        "task": cell,
+        "strategy": strategy,
+        "seed": seed,
+        "converged": converged_at is not None,
+        "episodes_to_convergence": None if converged_at is None else converged_at // 10,
+        "steps_to_convergence": converged_at,
+        "metric": metric,
+        "threshold": threshold,
+        "stopped_early": stopped,
+        "frames": BUDGET,
+        "episodes": episodes,
+    }
+    (folder / "summary.json").write_text(json.dumps(summary))
+    metric_file = "success_rate" if metric == "success" else "mean_return"
+    scalars = folder / "logs" / "scalars"
+    eval_rows = [(i + 1, f, s) for i, (f, s) in enumerate(eval_curve)]
+    (scalars / "eval" / "frames.csv").write_text("".join(f"{e},{f}\n" for e, f, _ in eval_rows))
+    (scalars / "eval" / f"{metric_file}.csv").write_text(
+        "".join(f"{e},{s}\n" for e, _, s in eval_rows)
+    )
+    # warm-up episodes of 50 frames (2 end within the 100 random frames), then a learnt one
+    returns = [*random_returns, 99.0]
+    (scalars / "train" / "episode_length.csv").write_text(
+        "".join(f"{i + 1},50\n" for i in range(len(returns)))
+    )
+    (scalars / "train" / "episode_return.csv").write_text(
+        "".join(f"{i + 1},{r}\n" for i, r in enumerate(returns))
+    )
+    return folder
+
+
+@pytest.fixture
+def study(tmp_path):
+    """Cell A: baseline and c (3 seeds); cell B: baseline, c, h, ch (3 seeds, one missing)."""
+    design = {
+        "name": "synthetic",
+        "cells": {
+            "A": {
+                "recipe": "dqn",
+                "task": "A",
+                "strategies": ["baseline", "c"],
+                "seeds": 3,
+                "overrides": [],
+            },
+            "B-goal": {
+                "recipe": "dqn",
+                "task": "B-goal",
+                "strategies": ["baseline", "c", "h", "ch"],
+                "seeds": 3,
+                "overrides": [],
+            },
+        },
+    }
+    OmegaConf.save(OmegaConf.create(design), tmp_path / "study.yaml")
+    ramp = [(200, 0.2), (400, 0.6), (600, 1.0)]
+    for seed, steps in enumerate([100, 300, 200]):
+        write_run(tmp_path, "A", "baseline", seed, converged_at=steps, eval_curve=ramp)
+    for seed, steps in enumerate([50, 70, None]):  # seed 2 never converges: counts at 1000
+        write_run(
+            tmp_path,
+            "A",
+            "c",
+            seed,
+            converged_at=steps,
+            eval_curve=[(50, 0.9), (600, 1.0)] if steps else [(50, 0.5), (600, 0.5)],
+        )
+    for strategy in ("baseline", "c", "h", "ch"):
+        for seed in range(3 if strategy != "ch" else 2):  # B ch seed 2 missing
+            write_run(
+                tmp_path,
+                "B-goal",
+                strategy,
+                seed,
+                converged_at=500 + 100 * seed,
+                eval_curve=ramp,
+                random_returns=(-1.0, -3.0),
+            )
+    # an interrupted run, and an older run of a job (another config hash), neither used
+    write_run(tmp_path, "B-goal", "ch", 2, converged_at=None, eval_curve=ramp, stopped=True)
+    stale = write_run(tmp_path, "A", "baseline", 0, converged_at=999, eval_curve=ramp, tag="1")
+    old = (stale / "summary.json").stat().st_mtime - 100
+    import os
+
+    os.utime(stale / "summary.json", (old, old))
+    return tmp_path
+
+
+def test_table_medians_cis_fractions_and_na(study):
+    design = load_design(study)
+    runs, notes = load_runs(study, design)
+    steps = cell_stats(design, runs, "steps")
+    a = steps["baseline"]["A"]
+    assert (a.median, a.converged, a.n) == (200, 3, 3) and not a.censored
+    assert (a.lo, a.hi) == pytest.approx(binomial_ci([100, 300, 200]))
+    c = steps["c"]["A"]
+    assert (c.median, c.converged, c.n) == (70, 2, 3) and c.censored
+    assert (c.lo, c.hi) == pytest.approx(binomial_ci([50, 70, 1000]))
+    episodes = cell_stats(design, runs, "episodes")
+    assert episodes["c"]["A"].median == 7  # 5, 7, 40 (the episodes it ran, at the budget)
+    assert "A" not in steps["h"] and "A" not in steps["p"]  # N/A
+    assert steps["ch"]["B-goal"].n == 2
+    assert any("not finished" in n for n in notes)
+    assert any("older run of the same job" in n and "-111111111111" in n for n in notes)
+
+
+def test_normalised_auc_and_random_score(study):
+    design = load_design(study)
+    runs, _ = load_runs(study, design)
+    scores, randoms = normalised_scores(design, runs)
+    assert randoms["A"] == 0.0 and randoms["B-goal"] == -2.0  # warm-up episodes' mean return
+    run = runs[("A", "baseline", 0)]
+    grid = np.linspace(0, BUDGET, 201)
+    expected = np.select([grid >= 600, grid >= 400, grid >= 200], [1.0, 0.6, 0.2], 0.0).mean()
+    assert normalised_auc(run, 0.0) == pytest.approx(expected)
+    assert scores[("A", "baseline", 0)] == pytest.approx(expected)
+
+
+def test_technique_effect_on_matched_cells(study):
+    design = load_design(study)
+    runs, _ = load_runs(study, design)
+    scores, _ = normalised_scores(design, runs)
+    text = technique_effects(design, runs, scores)
+    row = next(line for line in text.splitlines() if line.startswith("| C |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "3"  # A baseline->c, B baseline->c, B h->ch
+    assert cells[2] == "2"  # seeds matched in all (B ch has 2)
+    # A: c's curves lie above baseline's in both matched seeds (P = 1); B's are equal (0.5 each)
+    assert cells[3].startswith(f"{(1 + 0.5 + 0.5) / 3:.2f} [")
+    # steps: A 50/100 and 70/300, B 1 four times: geometric mean over the 6 pairs
+    ratio = math.exp((math.log(50 / 100) + math.log(70 / 300)) / 6)
+    assert cells[4].startswith(f"{ratio:.2f} [")
+
+
+def test_report_file_lists_missing_and_shows_the_seed_paper(study):
+    path = write_report(study)
+    text = path.read_text()
+    assert f"70{MARK} [" in text and " 2/3 |" in text
+    assert "- B-goal `ch`: seeds 2" in text
+    assert "| `h` | N/A |" in text
+    assert (study / "figures" / "curves_A.png").exists()
+    assert "17 of 18 runs finished" in text
