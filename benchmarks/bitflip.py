@@ -1,11 +1,16 @@
 """The HER paper's Figure 1 on chapter_trl: success rate of DQN and DQN+HER on BitFlip-n.
 
-Each (n, strategy, seed) is one `recipes/dqn.py` run with a fixed frame budget per n
-(``--frames-per-bit`` x n); a run stops early once success >= 0.9 is confirmed over 100 episodes.
+Each (n, strategy, seed) is one `recipes/dqn.py` run with a frame budget that grows with n:
+``--frames-per-bit`` x n up to n = 40, and beyond that x ``--growth`` for every 10 more bits (the
+frames HER needs grow about 3x per 10 bits here: ~23k at n = 30, ~70k at 40, 172k at 50), so
+n = 50 gets 250k and n = 64 845k. A run stops early once success >= 0.9 is confirmed over 100
+episodes. ``--report`` also draws the figure (success rate against n, per seed) to
+``benchmarks/results/bitflip.png``; ``python -m chapter_trl.report <study> --bitflip <jsonl>``
+puts it in a study's report.
 Results append to a JSON-lines file, one line per run, and runs already there are skipped, so
 the same command resumes an interrupted sweep or extends it with more n or seeds.
 
-    python benchmarks/bitflip.py                                # n = 10..50, 3 seeds
+    python benchmarks/bitflip.py                                # n = 10..50 and 64, 3 seeds
     python benchmarks/bitflip.py --ns 10 20 --seeds 0 1 2       # a part of it
     python benchmarks/bitflip.py --ns 40 50 --methods DQN+HER   # HER first: plain DQN is slow
 
@@ -25,6 +30,7 @@ from results import RESUMABLE, Results, exit_if_stopped
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.config import load_config
 from chapter_trl.loop import train
+from chapter_trl.report import bitflip_figure
 
 STRATEGIES = {"DQN": "baseline", "DQN+HER": "h"}
 
@@ -67,12 +73,20 @@ def run(n: int, strategy: str, seed: int, frames: int, run_root: Path) -> dict:
     }
 
 
+def budget(n: int, frames_per_bit: int, growth: float) -> int:
+    """Frames for BitFlip-n: ``frames_per_bit * n``, times ``growth`` per 10 bits past 40."""
+    return int(round(frames_per_bit * n * growth ** max(0.0, (n - 40) / 10), -3))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--ns", type=int, nargs="+", default=[10, 20, 30, 40, 50])
+    parser.add_argument("--ns", type=int, nargs="+", default=[10, 20, 30, 40, 50, 64])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=list(STRATEGIES), choices=list(STRATEGIES))
     parser.add_argument("--frames-per-bit", type=int, default=2500)
+    parser.add_argument(
+        "--growth", type=float, default=2.0, help="budget x this per 10 bits past 40"
+    )
     parser.add_argument("--report", action="store_true", help="print the table; run nothing")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bitflip.jsonl"))
     parser.add_argument("--runs", type=Path, default=Path("runs/bitflip"))
@@ -84,7 +98,7 @@ def main() -> None:
         for name in args.methods:
             strategy = STRATEGIES[name]
             for seed in args.seeds:
-                frames = args.frames_per_bit * n
+                frames = budget(n, args.frames_per_bit, args.growth)
                 done = results.has(n=n, strategy=strategy, seed=seed, budget_frames=frames)
                 if done or args.report:
                     continue
@@ -97,10 +111,13 @@ def main() -> None:
                 )
 
     table = {}
-    print(f"\nsuccess rate (mean over seeds, min-max), budget {args.frames_per_bit} frames per bit")
+    print(
+        f"\nsuccess rate (mean over seeds, min-max), budget {args.frames_per_bit} frames per bit, "
+        f"x{args.growth:g} per 10 bits past 40"
+    )
     print(f"{'n':>4} {'frames':>8}" + "".join(f"{name:>26}" for name in STRATEGIES))
-    for n in args.ns:
-        frames = args.frames_per_bit * n
+    budgets = {n: budget(n, args.frames_per_bit, args.growth) for n in args.ns}
+    for n, frames in budgets.items():
         row = {}
         for name, strategy in STRATEGIES.items():
             key = (n, strategy, frames)
@@ -124,7 +141,14 @@ def main() -> None:
             for name in STRATEGIES
         ]
         print(f"{n:>4} {frames:>8}" + "".join(f"{c:>26}" for c in cells))
-    print(json.dumps({"frames_per_bit": args.frames_per_bit, "success": table}))
+    figure = bitflip_figure(
+        [r for r in results.rows if budgets.get(r["n"]) == r["budget_frames"]],
+        args.out.with_suffix(".png"),
+    )
+    print(f"figure: {figure}")
+    print(
+        json.dumps({"frames_per_bit": args.frames_per_bit, "growth": args.growth, "success": table})
+    )
 
 
 if __name__ == "__main__":

@@ -618,6 +618,73 @@ def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
     return "\n".join(out)
 
 
+def bitflip_figure(rows: list[dict], path: Path) -> Path:
+    """The HER paper's Figure 1 from ``benchmarks/bitflip.py``'s results (one JSON object a
+    run): success rate against n, DQN and DQN+HER, a dot per seed and a line through the means."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for i, (strategy, label) in enumerate((("baseline", "DQN"), ("h", "DQN+HER"))):
+        mine = [r for r in rows if r["strategy"] == strategy]
+        ns = sorted({r["n"] for r in mine})
+        if not ns:
+            continue
+        ax.scatter(
+            [r["n"] for r in mine], [r["success"] for r in mine], color=f"C{i}", s=14, alpha=0.7
+        )
+        means = [np.mean([r["success"] for r in mine if r["n"] == n]) for n in ns]
+        ax.plot(ns, means, color=f"C{i}", marker="o", label=f"{label} (mean; dots: seeds)")
+    ax.axhline(0.9, color="k", ls="--", lw=0.7, label="0.9")
+    ax.set_xlabel("number of bits n")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title("BitFlip-n (HER paper, Figure 1)", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
+    rows = [json.loads(line) for line in Path(jsonl).read_text().splitlines() if line.strip()]
+    # for each n the largest budget run (the sweep's current budget rule)
+    budgets = {}
+    for r in rows:
+        budgets[r["n"]] = max(budgets.get(r["n"], 0), r["budget_frames"])
+    rows = [r for r in rows if r["budget_frames"] == budgets[r["n"]]]
+    path = bitflip_figure(rows, fig_dir / "bitflip.png")
+    lines = [
+        "## HER's Figure 1: BitFlip-n",
+        "",
+        f"From `{jsonl}` (`python benchmarks/bitflip.py`); success = the confirmed 100-episode "
+        "rate when a run reached 0.9, else its last eval.",
+        "",
+        "| n | budget | DQN success per seed | DQN+HER success per seed | DQN+HER frames to 0.9 |",
+        "| ---: | ---: | --- | --- | --- |",
+    ]
+    for n in sorted(budgets):
+        dqn, her = (_per_seed(rows, n, s, "success") for s in ("baseline", "h"))
+        frames = _per_seed(rows, n, "h", "frames_to_0.9")
+        lines.append(f"| {n} | {budgets[n]:,} | {dqn} | {her} | {frames} |")
+    lines += ["", f"![BitFlip-n]({path.parent.name}/{path.name})"]
+    return "\n".join(lines)
+
+
+def _per_seed(rows: list[dict], n: int, strategy: str, field: str) -> str:
+    """One field of the runs of (n, strategy), seed by seed: "0.93 / 0.95 / -"."""
+    mine = sorted(
+        (r for r in rows if r["n"] == n and r["strategy"] == strategy), key=lambda r: r["seed"]
+    )
+    if not mine:
+        return "not run"
+    fmt = "{:.2f}" if field == "success" else "{:,}"
+    return " / ".join("-" if r[field] is None else fmt.format(r[field]) for r in mine)
+
+
 def missing_runs(design: Design, runs) -> list[str]:
     out = []
     for cell, spec in design.cells.items():
@@ -628,7 +695,9 @@ def missing_runs(design: Design, runs) -> list[str]:
     return out
 
 
-def write_report(study_dir: Path, seed_table: Path | None = SEED_TABLE) -> Path:
+def write_report(
+    study_dir: Path, seed_table: Path | None = SEED_TABLE, bitflip: Path | None = None
+) -> Path:
     """Write ``<study_dir>/report.md`` and ``<study_dir>/figures/``; returns the report's path."""
     study_dir = Path(study_dir)
     design = load_design(study_dir)
@@ -687,6 +756,8 @@ def write_report(study_dir: Path, seed_table: Path | None = SEED_TABLE) -> Path:
     sweep = capacity_sweep(design, runs, scores, fig_dir)
     if sweep:
         parts += [sweep, ""]
+    if bitflip is not None:
+        parts += [bitflip_section(bitflip, fig_dir), ""]
     parts += ["## Missing", ""]
     parts += [f"- {m}" for m in missing] or ["Nothing: every cell has all its seeds."]
     if notes:
@@ -700,8 +771,9 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("study_dir", type=Path, help="a study folder (study.dir)")
     parser.add_argument("--no-seed-table", action="store_true", help="leave the seed paper out")
+    parser.add_argument("--bitflip", type=Path, help="benchmarks/bitflip.py's results: Figure 1")
     args = parser.parse_args(argv)
-    path = write_report(args.study_dir, None if args.no_seed_table else SEED_TABLE)
+    path = write_report(args.study_dir, None if args.no_seed_table else SEED_TABLE, args.bitflip)
     print(path)
 
 

@@ -2,8 +2,9 @@
 
 Each job is one (seed, cell, strategy) of the study's sweep (``recipes/config/study/<name>.yaml``);
 hydra's launcher runs them: ``hydra/launcher=local`` (joblib, 2 at a time: the default),
-``slurm`` (submitit), ``ray``. Running the same command again skips finished runs and resumes
-interrupted ones from their checkpoints. ``python -m chapter_trl.report <study.dir>`` reports it.
+``slurm`` (submitit), ``ray_cluster`` (Ray). Running the same command again skips finished runs
+and resumes interrupted ones from their checkpoints. ``python -m chapter_trl.report <study.dir>``
+reports it.
 """
 
 import hydra

@@ -235,3 +235,44 @@ def test_report_file_lists_missing_and_shows_the_seed_paper(study):
     assert "| `h` | N/A |" in text
     assert (study / "figures" / "curves_A.png").exists()
     assert "17 of 18 runs finished" in text
+
+
+def test_bitflip_section_uses_each_ns_current_budget(tmp_path):
+    """Figure 1 from bitflip.py's JSON lines: per n the largest budget's runs, seed by seed."""
+    from chapter_trl.report import bitflip_section
+
+    rows = [
+        {
+            "n": 50,
+            "strategy": "h",
+            "seed": 0,
+            "budget_frames": 125_000,
+            "success": 0.2,
+            "frames_to_0.9": None,
+        },
+        *(
+            {
+                "n": 50,
+                "strategy": "h",
+                "seed": s,
+                "budget_frames": 250_000,
+                "success": v,
+                "frames_to_0.9": f,
+            }
+            for s, v, f in [(1, 0.95, 170_000), (0, 0.91, 180_000)]
+        ),
+        {
+            "n": 40,
+            "strategy": "baseline",
+            "seed": 0,
+            "budget_frames": 100_000,
+            "success": 0.0,
+            "frames_to_0.9": None,
+        },
+    ]
+    jsonl = tmp_path / "bitflip.jsonl"
+    jsonl.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    text = bitflip_section(jsonl, tmp_path)
+    assert "| 50 | 250,000 | not run | 0.91 / 0.95 | 180,000 / 170,000 |" in text
+    assert "| 40 | 100,000 | 0.00 | not run | not run |" in text
+    assert (tmp_path / "bitflip.png").exists()

@@ -157,10 +157,18 @@ def test_killed_study_run_again_finishes_without_redoing_finished_runs(tmp_path)
     assert (tmp_path / "study" / "study.yaml").exists()
 
 
-def test_submitit_local_launcher_runs_the_jobs(tmp_path):
-    """hydra's submitit launcher (its local executor, as on SLURM but in subprocesses)."""
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    proc = _study(tmp_path, "seed=0", launcher="submitit_local")
+@pytest.mark.parametrize(
+    "launcher,plugin",
+    [
+        ("submitit_local", "hydra_plugins.hydra_submitit_launcher"),
+        ("ray_cluster", "hydra_plugins.hydra_ray_launcher"),  # the ray extra; skipped without it
+    ],
+)
+def test_other_launchers_run_the_jobs(tmp_path, launcher, plugin):
+    """hydra's submitit launcher (its local executor: as on SLURM, in subprocesses) and Ray's
+    (a local Ray instance)."""
+    pytest.importorskip(plugin)
+    proc = _study(tmp_path, "seed=0", launcher=launcher)
     out, _ = proc.communicate(timeout=600)
     assert proc.returncode == 0, out[-3000:]
     runs = _runs(tmp_path)

@@ -2,7 +2,7 @@
 # The study file (study/<name>.yaml) names its cells and the sweep; a launcher config runs the jobs.
 defaults:
   - study: paper
-  - override hydra/launcher: local   # local (joblib), slurm (submitit) or ray
+  - override hydra/launcher: local   # local (joblib), slurm (submitit) or ray_cluster
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
   - _self_

@@ -1,4 +1,4 @@
-# A Ray cluster through hydra's Ray launcher (pip install hydra-ray-launcher): 1 CPU a job.
+# A Ray cluster through hydra's Ray launcher (named apart from its own "ray" config) (pip install hydra-ray-launcher): 1 CPU a job.
 # ray.init's address: hydra.launcher.ray.init.address=auto to join a running cluster.
 defaults:
   - ray
