@@ -116,7 +116,7 @@ class PositionGoals(GoalFunctions):
         return torch.full(achieved_goal.shape[:-1] + (1,), self.step_reward)
 
 
-class MountainCarGoal(gym.Wrapper):
+class MountainCarGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """MountainCar with goal = a car position; achieved goal = the car's position.
 
     The evaluation goal 0.55 with tolerance 0.05 makes success "0.5 <= x <= 0.6", and x never
@@ -128,6 +128,7 @@ class MountainCarGoal(gym.Wrapper):
     goals = PositionGoals(tol=0.05, step_reward=-1.0)
 
     def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)  # lets gymnasium's check_env rebuild it
         super().__init__(env)
         low, high = env.observation_space.low, env.observation_space.high
         pos = spaces.Box(low[:1], high[:1], dtype=np.float32)
@@ -137,7 +138,12 @@ class MountainCarGoal(gym.Wrapper):
         self.goal = np.array([self.EVAL_GOAL], dtype=np.float32)
 
     def _obs(self, obs):
-        return {"observation": obs, "achieved_goal": obs[:1].copy(), "desired_goal": self.goal}
+        # copies: observations that share an array change together (gymnasium's check_env)
+        return {
+            "observation": obs,
+            "achieved_goal": obs[:1].copy(),
+            "desired_goal": self.goal.copy(),
+        }
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -202,7 +208,7 @@ class PendulumGoals(GoalFunctions):
         return angle_normalize(achieved_goal - desired_goal).abs() <= self.tol
 
 
-class PendulumGoal(gym.Wrapper):
+class PendulumGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Pendulum with goal = a target angle (radians); achieved goal = the pole's angle. With the
     evaluation goal 0 (upright) the reward is the original one."""
 
@@ -210,6 +216,7 @@ class PendulumGoal(gym.Wrapper):
     goals = PendulumGoals()
 
     def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)  # lets gymnasium's check_env rebuild it
         super().__init__(env)
         angle = spaces.Box(-np.pi, np.pi, (1,), dtype=np.float32)
         self.observation_space = spaces.Dict(
@@ -219,7 +226,7 @@ class PendulumGoal(gym.Wrapper):
 
     def _obs(self, obs):
         angle = np.array([np.arctan2(obs[1], obs[0])], dtype=np.float32)
-        return {"observation": obs, "achieved_goal": angle, "desired_goal": self.goal}
+        return {"observation": obs, "achieved_goal": angle, "desired_goal": self.goal.copy()}
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -296,7 +303,7 @@ class LunarLanderGoals(GoalFunctions):
         return (achieved_goal - desired_goal).norm(dim=-1, keepdim=True) <= 0.2
 
 
-class LunarLanderGoal(gym.Wrapper):
+class LunarLanderGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """LunarLander (discrete or continuous) with goal = a landing point (x, y); achieved goal =
     the lander's position. With the evaluation goal (0, 0), the pad, the reward is the env's own
     (to float32 rounding of the observations, ~1e-5)."""
@@ -304,6 +311,7 @@ class LunarLanderGoal(gym.Wrapper):
     EVAL_GOAL = (0.0, 0.0)
 
     def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)  # lets gymnasium's check_env rebuild it
         super().__init__(env)
         self.goals = LunarLanderGoals(continuous=env.unwrapped.continuous)
         box = env.observation_space
@@ -314,7 +322,11 @@ class LunarLanderGoal(gym.Wrapper):
         self.goal = np.array(self.EVAL_GOAL, dtype=np.float32)
 
     def _obs(self, obs):
-        return {"observation": obs, "achieved_goal": obs[:2].copy(), "desired_goal": self.goal}
+        return {
+            "observation": obs,
+            "achieved_goal": obs[:2].copy(),
+            "desired_goal": self.goal.copy(),
+        }
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
