@@ -18,8 +18,8 @@ test: $(VENV)/.installed
 	$(BIN)/python -m pytest -q
 
 lint: $(VENV)/.installed
-	$(BIN)/ruff check chapter_trl recipes tests benchmarks
-	$(BIN)/ruff format --check chapter_trl recipes tests benchmarks
+	$(BIN)/ruff check chapter_trl recipes tests benchmarks examples
+	$(BIN)/ruff format --check chapter_trl recipes tests benchmarks examples
 
 clean:
 	rm -rf $(VENV) runs outputs

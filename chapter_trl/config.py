@@ -206,5 +206,26 @@ def validate(cfg: DictConfig, action: str) -> None:
     )
 
 
+def build_component(key: str, spec):
+    """A user's component from its config spec ``{_target_: module.Class, **kwargs}`` (hydra's
+    ``instantiate``); None for null. Failures name the key and the spec, before training."""
+    if spec is None:
+        return None
+    from hydra.utils import instantiate
+
+    plain = OmegaConf.to_container(spec, resolve=True) if isinstance(spec, DictConfig) else spec
+    _require(
+        isinstance(plain, dict) and "_target_" in plain,
+        key,
+        plain,
+        "null or a spec {_target_: module.Class, ...}",
+    )
+    try:
+        return instantiate(spec)
+    except Exception as err:  # noqa: BLE001 - import and constructor errors alike
+        cause = err.__cause__ or err
+        raise ConfigError(f"{key}={plain!r} could not be built: {cause}") from err
+
+
 def to_yaml(cfg: DictConfig) -> str:
     return OmegaConf.to_yaml(cfg, resolve=True)

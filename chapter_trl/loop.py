@@ -22,7 +22,7 @@ from tqdm import tqdm
 from chapter_trl.algos.base import Agent
 from chapter_trl.checkpoint import read_checkpoint, remove_checkpoints, write_checkpoint
 from chapter_trl.collector import NOT_STORED, EnvCollector
-from chapter_trl.config import to_yaml, validate
+from chapter_trl.config import build_component, to_yaml, validate
 from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.evaluation import Convergence, Evaluator
 from chapter_trl.replay import (
@@ -65,6 +65,10 @@ def build_replay_buffer(cfg: DictConfig, task):
         n_envs=cfg.collector.n_envs,
         storage=r.storage,
         device=cfg.device,
+        sampler=build_component("replay.sampler", r.sampler),
+        transforms=[
+            build_component(f"replay.transforms[{i}]", t) for i, t in enumerate(r.transforms)
+        ],
     )
 
 

@@ -7,9 +7,12 @@ replay, the base sampler), H (hindsight relabelling, the buffer's sample-time re
 from __future__ import annotations
 
 from collections import OrderedDict
+from collections.abc import Sequence
 
 import torch
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers import Sampler
+from torchrl.envs.transforms import Transform
 
 from chapter_trl.replay.samplers import AnnealedPrioritizedSampler, CombinedSampler, UniformSampler
 
@@ -59,6 +62,8 @@ def make_replay_buffer(
     n_envs: int = 1,
     storage: str = "tensor",
     device: str = "cpu",
+    sampler: Sampler | None = None,
+    transforms: Sequence[Transform] = (),
 ) -> TensorDictReplayBuffer:
     """A TorchRL ``TensorDictReplayBuffer`` for ``strategy``.
 
@@ -67,11 +72,37 @@ def make_replay_buffer(
     every strategy with a P (a no-op otherwise). Every bad value raises ValueError naming it.
     With ``n_envs`` > 1, extend with time-major data ([T, n_envs] flattened); HER needs it to
     find episodes, and CER with ``n_latest=n_envs`` then forces the newest step of each env.
+
+    ``sampler``: a TorchRL ``Sampler`` in place of the strategy's base sampler (uniform); CER
+    still wraps it, and ``update_priority`` reaches it. Refused with a ``p`` strategy, whose base
+    sampler is PER's. ``transforms``: TorchRL ``Transform``s applied in order to every sampled
+    batch, after HER's relabelling.
     """
     letters = parse_strategy(strategy)
     _check(capacity > 0, "replay.capacity", capacity, "a positive integer")
     _check(0 < batch_size <= capacity, "replay.batch_size", batch_size, f"in [1, {capacity}]")
     _check(storage in STORAGES, "replay.storage", storage, f"one of {', '.join(STORAGES)}")
+    if sampler is not None:
+        _check(
+            isinstance(sampler, Sampler),
+            "replay.sampler",
+            sampler,
+            "a torchrl.data.replay_buffers.Sampler (or null)",
+        )
+        _check(
+            "p" not in letters,
+            "replay.sampler",
+            sampler,
+            f"null with replay.strategy={strategy!r}: P brings PER's sampler; drop the p or the "
+            "sampler",
+        )
+    for i, transform in enumerate(transforms):
+        _check(
+            isinstance(transform, Transform),
+            f"replay.transforms[{i}]",
+            transform,
+            "a torchrl.envs.transforms.Transform",
+        )
     if "p" in letters:
         _check(alpha >= 0, "replay.alpha", alpha, ">= 0")
         for key, value in (("replay.beta", beta), ("replay.beta_final", beta_final)):
@@ -81,7 +112,7 @@ def make_replay_buffer(
         sampler = AnnealedPrioritizedSampler(
             capacity, alpha, beta, beta_final=beta_final, beta_steps=beta_steps, eps=eps
         )
-    else:
+    elif sampler is None:
         sampler = UniformSampler()
     if "c" in letters:
         _check(
@@ -99,24 +130,30 @@ def make_replay_buffer(
         "priority_key": "td_error",
     }
     if "h" not in letters:
-        return TensorDictReplayBuffer(**kwargs)
-    from chapter_trl.replay.her import HindsightReplayBuffer, HindsightStoreReplayBuffer
+        rb = TensorDictReplayBuffer(**kwargs)
+    else:
+        from chapter_trl.replay.her import HindsightReplayBuffer, HindsightStoreReplayBuffer
 
-    _check(
-        her_strategy in HER_STRATEGIES,
-        "replay.her_strategy",
-        her_strategy,
-        f"one of {', '.join(HER_STRATEGIES)}",
-    )
-    _check(her_k >= 0, "replay.her_k", her_k, ">= 0")
-    _check(her_mode in HER_MODES, "replay.her_mode", her_mode, f"one of {', '.join(HER_MODES)}")
-    if goal_task is None or not hasattr(goal_task, "compute_reward"):
-        raise ValueError(
-            f"replay.strategy={strategy!r} uses HER, which needs a goal task "
-            f"(goal_task with compute_reward/compute_terminated); got goal_task={goal_task!r}"
+        _check(
+            her_strategy in HER_STRATEGIES,
+            "replay.her_strategy",
+            her_strategy,
+            f"one of {', '.join(HER_STRATEGIES)}",
         )
-    buffer_cls = HindsightReplayBuffer if her_mode == "sample" else HindsightStoreReplayBuffer
-    return buffer_cls(goal_task=goal_task, strategy=her_strategy, k=her_k, n_envs=n_envs, **kwargs)
+        _check(her_k >= 0, "replay.her_k", her_k, ">= 0")
+        _check(her_mode in HER_MODES, "replay.her_mode", her_mode, f"one of {', '.join(HER_MODES)}")
+        if goal_task is None or not hasattr(goal_task, "compute_reward"):
+            raise ValueError(
+                f"replay.strategy={strategy!r} uses HER, which needs a goal task "
+                f"(goal_task with compute_reward/compute_terminated); got goal_task={goal_task!r}"
+            )
+        buffer_cls = HindsightReplayBuffer if her_mode == "sample" else HindsightStoreReplayBuffer
+        rb = buffer_cls(
+            goal_task=goal_task, strategy=her_strategy, k=her_k, n_envs=n_envs, **kwargs
+        )
+    for transform in transforms:  # a sample-time HER buffer runs them after its relabelling
+        rb.append_transform(transform)
+    return rb
 
 
 def buffer_state_dict(rb: TensorDictReplayBuffer) -> dict:

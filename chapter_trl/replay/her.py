@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import TensorDictReplayBuffer
+from torchrl.envs.transforms import Compose, Transform
 
 GOAL = "desired_goal"
 ACHIEVED = "achieved_goal"
@@ -144,10 +145,13 @@ class HindsightReplayBuffer(_Hindsight):
     "random" draws from any stored transition, as in the HER paper's variant of that name.
 
     Priority updates through ``"index"`` reach the stored transition, relabelled or not.
+    Sample-time transforms (``append_transform``) run after the relabelling, on the batch the
+    loss sees; TorchRL's own place for them, before, would hand them the stored goals.
     """
 
     def __init__(self, *, k: float = 4, n_envs: int = 1, **kwargs: Any):
         super().__init__(k=k, n_envs=n_envs, **kwargs)
+        self.after_relabel = Compose()
         self.relabel_fraction = k / (k + 1)
         self._capacity = self._storage.max_size
         self._n_written = 0
@@ -225,7 +229,15 @@ class HindsightReplayBuffer(_Hindsight):
             goal_slots = np.where(mask, self._goal_slots(slots, last, u[slots.size :]), slots)
             goals = self._storage._storage.get(NEXT_ACHIEVED)[torch.from_numpy(goal_slots)]
             relabel(data, goals, self.goal_task, torch.from_numpy(mask))
+        if len(self.after_relabel):
+            data = self.after_relabel(data)
         return data, info
+
+    def append_transform(self, transform: Transform, *, invert: bool = False, **kwargs):
+        if invert:  # a write-time transform: TorchRL's, before anything is stored
+            return super().append_transform(transform, invert=True, **kwargs)
+        self.after_relabel.append(transform)
+        return self
 
     def _goal_slots(self, slots: np.ndarray, last: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Storage slots of the goals for the transitions in ``slots`` (``last``: their episodes'
@@ -251,11 +263,16 @@ class HindsightReplayBuffer(_Hindsight):
     # --- checkpointing -------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         her = {k: _copy(v) for k, v in self.state_dict_her().items()}
-        return {**super().state_dict(), "_her": her}
+        return {
+            **super().state_dict(),
+            "_her": her,
+            "_after_relabel": self.after_relabel.state_dict(),
+        }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         state_dict = dict(state_dict)
         her = state_dict.pop("_her")
+        self.after_relabel.load_state_dict(state_dict.pop("_after_relabel", {}))
         super().load_state_dict(state_dict)
         self._load_her(her)
 

@@ -32,6 +32,8 @@ replay:
   her_strategy: future  # HER: future, final, episode, random
   her_k: 4              # relabel fraction k/(k+1)
   her_mode: sample      # sample (relabel when sampled) or store (seed paper: write relabelled copies)
+  sampler: null         # null: the strategy's; or a TorchRL Sampler {_target_: module.Class, ...} (CER wraps it; not with p)
+  transforms: []        # TorchRL Transforms [{_target_: ...}], applied to every sampled batch after HER's relabelling
 
 eval:
   every_episodes: 10
