@@ -1,9 +1,9 @@
 """Replay-buffer cost per training step: write 1 transition, sample 256, update priorities (PER).
 
-All 8 chapter_trl strategies beside plain TorchRL (uniform, PER) and torchrl.data.HERReplayBuffer
-(alone and with a PrioritizedSampler), at several capacities, in one process, stepped in turn so
-the ratios hold on a noisy machine. Each buffer is first filled to capacity with 50-step
-goal-task episodes.
+All 8 chapter_trl strategies (and the P ones with rank-based PER) beside plain TorchRL (uniform,
+PER) and torchrl.data.HERReplayBuffer (alone and with a PrioritizedSampler), at several
+capacities, in one process, stepped in turn so the ratios hold on a noisy machine. Each buffer
+is first filled to capacity with 50-step goal-task episodes.
 
     python benchmarks/replay.py                      # capacities 1e4 1e5 1e6
     python benchmarks/replay.py --capacities 10000 --steps 100
@@ -32,7 +32,8 @@ from torchrl.data import (
 from chapter_trl.replay import STRATEGIES, make_replay_buffer
 
 OBS, GOAL, EP_LEN, BATCH = 10, 3, 50, 256
-KINDS = [*STRATEGIES, "torchrl-uniform", "torchrl-per", "torchrl-her", "torchrl-her-per"]
+RANK = ["p-rank", "cp-rank", "ph-rank"]  # PER's rank-based variant (replay.prioritization=rank)
+KINDS = [*STRATEGIES, *RANK, "torchrl-uniform", "torchrl-per", "torchrl-her", "torchrl-her-per"]
 
 
 class ReachGoals:
@@ -94,7 +95,15 @@ def torchrl_buffer(kind: str, capacity: int):
 def build(kind: str, capacity: int):
     if kind.startswith("torchrl"):
         return torchrl_buffer(kind, capacity)
-    return make_replay_buffer(kind, capacity, BATCH, goal_task=ReachGoals(), beta_steps=10**6)
+    strategy, _, variant = kind.partition("-")
+    return make_replay_buffer(
+        strategy,
+        capacity,
+        BATCH,
+        goal_task=ReachGoals(),
+        beta_steps=10**6,
+        prioritization="rank" if variant == "rank" else "proportional",
+    )
 
 
 def filled(kind: str, capacity: int):
@@ -153,6 +162,8 @@ def main() -> None:
     ratios = {
         "c/baseline": per_cap("c", "baseline"),
         "cp/p": per_cap("cp", "p"),
+        "p-rank/p": per_cap("p-rank", "p"),
+        "ph-rank/ph": per_cap("ph-rank", "ph"),
         "baseline/torchrl-uniform": per_cap("baseline", "torchrl-uniform"),
         "p/torchrl-per": per_cap("p", "torchrl-per"),
         "torchrl-her-per/ph": per_cap("torchrl-her-per", "ph"),

@@ -57,6 +57,7 @@ def build_replay_buffer(cfg: DictConfig, task):
         beta_final=r.beta_final,
         beta_steps=r.beta_steps or expected_updates(cfg),
         eps=r.eps,
+        prioritization=r.prioritization,
         n_latest=r.n_latest * cfg.collector.n_envs,  # the newest of each env
         her_strategy=r.her_strategy,
         her_k=r.her_k,

@@ -34,6 +34,9 @@ RECIPES = {
 }
 # keys that name where and how a run is written, not what it learns: left out of the hash
 HASH_FREE = ("run_dir", "resume", "logger.", "checkpoint.")
+# keys added after studies began, left out of the hash at the value that behaves as before the key
+# existed, so that earlier runs keep their names (a new key with a null default needs no entry)
+HASH_NEUTRAL = {"replay.prioritization": "proportional"}
 
 
 @dataclass(frozen=True)
@@ -82,9 +85,14 @@ def cells(study: DictConfig) -> dict[str, Cell]:
 def config_hash(cfg: DictConfig) -> str:
     """12 hex digits of the resolved config, without the keys in ``HASH_FREE`` and without unset
     values (null, []): a key added later with such a default leaves every earlier run's name, and
-    so its place in a study, as it was. A key added with any other default renames every run."""
+    so its place in a study, as it was. A key added with any other default renames every run,
+    unless ``HASH_NEUTRAL`` lists it with that default."""
     flat = flatten(OmegaConf.to_container(cfg, resolve=True))
-    kept = {k: v for k, v in flat.items() if v not in (None, []) and not k.startswith(HASH_FREE)}
+    kept = {
+        k: v
+        for k, v in flat.items()
+        if v not in (None, []) and not k.startswith(HASH_FREE) and HASH_NEUTRAL.get(k) != v
+    }
     text = json.dumps(kept, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 

@@ -37,6 +37,8 @@ def test_hash_names_what_is_learned_not_where_it_is_written():
         base
     )
     assert config_hash(load_config("dqn", ["task=CartPole-v1", "seed=1"])) != config_hash(base)
+    rank = load_config("dqn", ["task=CartPole-v1", "replay.prioritization=rank"])
+    assert config_hash(rank) != config_hash(base)  # proportional, the default, is HASH_NEUTRAL
     # a key added with a null default keeps every earlier run's name
     grown = OmegaConf.create(OmegaConf.to_container(base))
     grown.replay.future_key = None
@@ -177,3 +179,24 @@ def test_other_launchers_run_the_jobs(tmp_path, launcher, plugin):
         "CartPole-v1-c-s0",
     ]
     assert all((r / "summary.json").exists() for r in runs)
+
+
+def committed_runs():
+    """(study, run folder) for every run folder committed under benchmarks/results/<study>/."""
+    for design in sorted(ROOT.glob("benchmarks/results/*/study.yaml")):
+        name = OmegaConf.load(design).name
+        for folder in sorted((design.parent / "runs").glob("*")):
+            yield pytest.param(name, folder, id=f"{name}/{folder.name}")
+
+
+@pytest.mark.parametrize("name,folder", committed_runs())
+def test_committed_study_runs_keep_their_names(name, folder):
+    """A config change that renamed these runs would make the study's command redo them: the
+    shipped config must still hash each committed run to its folder (or HASH_NEUTRAL must
+    list the new key)."""
+    from chapter_trl.report import load_design, parse_folder_name
+
+    cfg = study_config(name, [f"study.dir={folder.parents[1]}"])
+    cell, strategy, seed = parse_folder_name(folder.name, load_design(folder.parents[1]))
+    run = run_config(cfg.study, cells(cfg.study)[cell], strategy, seed)
+    assert Path(run.run_dir).name == folder.name

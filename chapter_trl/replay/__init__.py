@@ -14,7 +14,12 @@ from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayB
 from torchrl.data.replay_buffers import Sampler
 from torchrl.envs.transforms import Transform
 
-from chapter_trl.replay.samplers import AnnealedPrioritizedSampler, CombinedSampler, UniformSampler
+from chapter_trl.replay.samplers import (
+    AnnealedPrioritizedSampler,
+    CombinedSampler,
+    RankPrioritizedSampler,
+    UniformSampler,
+)
 
 STRATEGIES = ("baseline", "c", "p", "h", "cp", "ch", "ph", "chp")
 # The seed paper's names for the same combinations.
@@ -30,6 +35,7 @@ SEED_NAMES = {
 }
 HER_STRATEGIES = ("future", "final", "episode", "random")
 HER_MODES = ("sample", "store")
+PRIORITIZATIONS = ("proportional", "rank")
 STORAGES = ("tensor", "memmap")
 
 
@@ -54,6 +60,7 @@ def make_replay_buffer(
     beta_final: float = 1.0,
     beta_steps: int | None = None,
     eps: float = 1e-6,
+    prioritization: str = "proportional",
     n_latest: int = 1,
     her_strategy: str = "future",
     her_k: float = 4,
@@ -73,6 +80,7 @@ def make_replay_buffer(
     With ``n_envs`` > 1, extend with time-major data ([T, n_envs] flattened); HER needs it to
     find episodes, and CER with ``n_latest=n_envs`` then forces the newest step of each env.
 
+    ``prioritization``: PER's ``proportional`` (TorchRL's sum tree) or ``rank`` variant.
     ``sampler``: a TorchRL ``Sampler`` in place of the strategy's base sampler (uniform); CER
     still wraps it, and ``update_priority`` reaches it. Refused with a ``p`` strategy, whose base
     sampler is PER's. ``transforms``: TorchRL ``Transform``s applied in order to every sampled
@@ -109,9 +117,18 @@ def make_replay_buffer(
             _check(0 <= value <= 1, key, value, "in [0, 1]")
         _check(eps > 0, "replay.eps", eps, "> 0")
         _check(beta_steps is None or beta_steps > 0, "replay.beta_steps", beta_steps, "None or > 0")
-        sampler = AnnealedPrioritizedSampler(
-            capacity, alpha, beta, beta_final=beta_final, beta_steps=beta_steps, eps=eps
+        _check(
+            prioritization in PRIORITIZATIONS,
+            "replay.prioritization",
+            prioritization,
+            f"one of {', '.join(PRIORITIZATIONS)}",
         )
+        per = (
+            AnnealedPrioritizedSampler
+            if prioritization == "proportional"
+            else RankPrioritizedSampler
+        )
+        sampler = per(capacity, alpha, beta, beta_final=beta_final, beta_steps=beta_steps, eps=eps)
     elif sampler is None:
         sampler = UniformSampler()
     if "c" in letters:

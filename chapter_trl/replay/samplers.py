@@ -1,4 +1,5 @@
-"""Index samplers: uniform, prioritized with an annealed beta (PER), and the CER wrapper."""
+"""Index samplers: uniform, prioritized (PER, proportional with an annealed beta, and rank-based),
+and the CER wrapper."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torchrl.data import PrioritizedSampler, RandomSampler
 from torchrl.data.replay_buffers.samplers import Sampler
@@ -165,3 +167,147 @@ class CombinedSampler(Sampler):
 
     def __repr__(self) -> str:
         return f"CombinedSampler(base={self.base!r}, n_latest={self.n_latest})"
+
+
+class RankPrioritizedSampler(Sampler):
+    """Rank-based prioritized replay (Schaul et al. 2015, section 3.3), which TorchRL, SB3 and
+    Tianshou do not have: P(i) = rank(i)^-alpha / sum_k k^-alpha, rank 1 = the largest |TD error|.
+
+    The distribution over *ranks* depends only on the number of ranked entries n and alpha, so a
+    draw is exact given the ranking: an inverse-CDF lookup in the precomputed cumulative mass
+    (O(batch log n); the paper's equal-mass segments are not needed). The ranking is the
+    approximation, as in the paper's approximately sorted heap: a full sort by priority every
+    ``sort_every`` priority updates; transitions written since then are ranked first at once (they
+    get the maximum priority seen, as in proportional PER), and a slot overwritten since then
+    keeps its old entry too until the sort, which also runs once such duplicates pass 1% of n.
+    Writes and draws are O(batch); the sort, O(n log n), is amortised over ``sort_every`` updates.
+
+    Importance weights, normalised by the largest in the buffer (that of rank n):
+    w_i = (n P(i))^-beta / max_j (n P(j))^-beta = (rank_i / n)^(alpha beta); beta anneals from
+    ``beta`` to ``beta_final`` over ``beta_steps`` calls to ``sample``. Draws use torch's global
+    RNG, so a seeded run repeats.
+    """
+
+    def __init__(
+        self,
+        max_capacity: int,
+        alpha: float,
+        beta: float,
+        beta_final: float = 1.0,
+        beta_steps: int | None = None,
+        eps: float = 1e-6,
+        sort_every: int = 1000,
+    ):
+        super().__init__()
+        self._capacity = max_capacity
+        self._alpha, self._beta, self._beta0 = alpha, beta, beta
+        self._beta_final, self._beta_steps = beta_final, beta_steps
+        self._eps, self.sort_every = eps, sort_every
+        # cumulative rank mass: _cum[k] = sum_{r=1}^{k+1} r^-alpha (room for the duplicates)
+        size = 2 * max_capacity + 64
+        self._cum = np.cumsum(np.arange(1, size + 1, dtype=np.float64) ** -alpha)
+        self._empty()
+
+    def _empty(self) -> None:
+        size = len(self._cum)
+        self._priority = np.zeros(self._capacity)  # |TD error| + eps; only the order matters
+        self._max_priority = 1.0
+        self._entries = np.zeros(size, dtype=np.int64)  # slots, lowest rank first, top last
+        self._n = 0  # entries in use (stored transitions + duplicates)
+        self._present = np.zeros(self._capacity, dtype=bool)
+        self._duplicates = 0
+        self._n_samples = 0
+        self._since_sort = 0
+
+    @property
+    def ranking(self) -> np.ndarray:
+        """Storage slots by rank, rank 1 first (a slot overwritten since the last sort twice)."""
+        return self._entries[: self._n][::-1]
+
+    # --- writes: new transitions go to the top ------------------------------------------------
+    def extend(self, index) -> None:
+        new = torch.as_tensor(index).reshape(-1).numpy().astype(np.int64)
+        self._priority[new] = self._max_priority
+        self._duplicates += int(self._present[new].sum())
+        self._present[new] = True
+        if self._n + new.size > len(self._entries):
+            self.sort()
+        self._entries[self._n : self._n + new.size] = new
+        self._n += new.size
+        if self._duplicates > max(16, self._n // 100):
+            self.sort()
+
+    def add(self, index) -> None:
+        self.extend(torch.as_tensor([index]))
+
+    # --- sampling ------------------------------------------------------------------------------
+    def sample(self, storage: Storage, batch_size: int):
+        n = self._n
+        if n == 0:
+            raise RuntimeError("RankPrioritizedSampler: sampling from an empty buffer")
+        u = torch.rand(batch_size, dtype=torch.float64).numpy() * self._cum[n - 1]
+        ranks = np.minimum(np.searchsorted(self._cum[:n], u, side="right"), n - 1)  # 0-based
+        index = torch.from_numpy(self._entries[n - 1 - ranks])
+        weights = ((ranks + 1) / n) ** (self._alpha * self._beta)
+        self._n_samples += 1
+        if self._beta_steps:
+            frac = min(1.0, self._n_samples / self._beta_steps)
+            self._beta = self._beta0 + frac * (self._beta_final - self._beta0)
+        return index, {"priority_weight": torch.from_numpy(weights).float()}
+
+    def update_priority(self, index, priority, *, storage=None) -> None:
+        index = torch.as_tensor(index).reshape(-1).numpy()
+        priority = torch.as_tensor(priority, dtype=torch.float64).reshape(-1).abs().numpy()
+        self._priority[index] = np.broadcast_to(priority, index.shape) + self._eps
+        self._max_priority = max(self._max_priority, float(self._priority[index].max()))
+        self._since_sort += 1
+        if self._since_sort >= self.sort_every:
+            self.sort()
+
+    def sort(self) -> None:
+        """Re-rank every stored transition by its current priority, once each (a tie keeps the
+        higher of its places: new transitions stay above older ones of the same priority)."""
+        ranking = self.ranking
+        _, first = np.unique(ranking, return_index=True)
+        unique = ranking[np.sort(first)]
+        ranked = unique[np.argsort(-self._priority[unique], kind="stable")]
+        self._entries[: ranked.size] = ranked[::-1]
+        self._n, self._duplicates, self._since_sort = ranked.size, 0, 0
+
+    # --- state ---------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "priority": torch.from_numpy(self._priority.copy()),
+            "max_priority": self._max_priority,
+            "entries": torch.from_numpy(self._entries[: self._n].copy()),
+            "duplicates": self._duplicates,
+            "n_samples": self._n_samples,
+            "since_sort": self._since_sort,
+            "beta": self._beta,
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._priority = state_dict["priority"].numpy().copy()
+        self._max_priority = state_dict["max_priority"]
+        entries = state_dict["entries"].numpy()
+        self._n = entries.size
+        self._entries[: self._n] = entries
+        self._present[:] = False
+        self._present[entries] = True
+        self._duplicates = state_dict["duplicates"]
+        self._n_samples = state_dict["n_samples"]
+        self._since_sort = state_dict["since_sort"]
+        self._beta = state_dict["beta"]
+
+    def dumps(self, path) -> None:
+        Path(path).mkdir(parents=True, exist_ok=True)
+        torch.save(self.state_dict(), Path(path) / "rank_sampler.pt")
+
+    def loads(self, path) -> None:
+        self.load_state_dict(torch.load(Path(path) / "rank_sampler.pt"))
+
+    def __repr__(self) -> str:
+        return (
+            f"RankPrioritizedSampler(capacity={self._capacity}, alpha={self._alpha}, "
+            f"beta={self._beta}, sort_every={self.sort_every})"
+        )

@@ -28,6 +28,7 @@ replay:
   beta_final: 1.0
   beta_steps: null      # null: anneal over all updates of the run
   eps: 1.0e-6
+  prioritization: proportional  # PER's variant: proportional (|delta|^alpha) or rank (rank^-alpha)
   n_latest: 1           # CER: newest transitions of each env forced into every batch
   her_strategy: future  # HER: future, final, episode, random
   her_k: 4              # relabel fraction k/(k+1)

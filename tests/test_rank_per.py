@@ -1,0 +1,140 @@
+"""Rank-based PER (``replay.prioritization=rank``): sampling frequencies against rank^-alpha,
+importance weights against the formula, new items ranked first, the periodic re-sort, beta's
+schedule, CER on top, checkpoints, and a learning run."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from chapter_trl.replay import make_replay_buffer
+from chapter_trl.replay.samplers import RankPrioritizedSampler
+from tests.test_per import chi2_critical
+from tests.test_replay_state import _assert_same, _fill, _next_samples, _use
+
+
+def _filled(n, strategy="p", capacity=None, **kw):
+    rb = make_replay_buffer(strategy, capacity or n, 4, prioritization="rank", **kw)
+    rb.extend(TensorDict(x=torch.arange(n, dtype=torch.float32), batch_size=[n]))
+    return rb
+
+
+def _sampler(rb):
+    s = rb._sampler
+    return s.base if hasattr(s, "base") else s
+
+
+def _ranks(delta):
+    """1-based rank of each item, 1 = the largest |delta|."""
+    order = torch.argsort(delta, descending=True)
+    ranks = torch.empty_like(order)
+    ranks[order] = torch.arange(1, len(delta) + 1)
+    return ranks
+
+
+def test_sampling_frequencies_match_rank_to_the_minus_alpha():
+    torch.manual_seed(0)
+    n, alpha = 40, 0.7
+    rb = _filled(n, alpha=alpha)
+    _sampler(rb).sort_every = 1  # exact ranks: re-sort after the update
+    delta = torch.rand(n) * 5
+    rb.update_priority(torch.arange(n), delta)
+    counts = torch.zeros(n)
+    draws = 0
+    for _ in range(400):
+        counts += torch.bincount(rb.sample(500)["index"], minlength=n)
+        draws += 500
+    p = _ranks(delta).double() ** -alpha
+    expected = draws * p / p.sum()
+    chi2 = ((counts - expected) ** 2 / expected).sum().item()
+    assert chi2 < chi2_critical(n - 1), chi2
+    # power: neither uniform nor proportional (|delta|^alpha) expectations pass
+    for other in (torch.ones(n), delta.double() ** alpha):
+        other = draws * other / other.sum()
+        assert ((counts - other) ** 2 / other).sum().item() > 10 * chi2_critical(n - 1)
+
+
+def test_importance_weights_follow_the_formula():
+    torch.manual_seed(1)
+    n, alpha, beta = 30, 0.7, 0.5
+    rb = _filled(n, capacity=64, alpha=alpha, beta=beta)
+    _sampler(rb).sort_every = 1
+    delta = torch.rand(n) + 0.1
+    rb.update_priority(torch.arange(n), delta)
+    batch = rb.sample(256)
+    p = _ranks(delta).double() ** -alpha
+    w = (n * p / p.sum()) ** -beta
+    expected = (w / w.max())[batch["index"]]
+    torch.testing.assert_close(batch["priority_weight"].double(), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_new_items_are_ranked_first_and_overwritten_slots_leave():
+    rb = _filled(8, capacity=8)
+    sampler = _sampler(rb)
+    sampler.sort_every = 1
+    rb.update_priority(torch.arange(8), torch.arange(8, dtype=torch.float32))  # 7 ranks first
+    assert sampler.ranking.tolist() == [7, 6, 5, 4, 3, 2, 1, 0]
+    rb.extend(TensorDict(x=torch.zeros(2), batch_size=[2]))  # overwrites slots 0 and 1
+    assert sampler.ranking[:2].tolist() == [1, 0]  # on top at once
+    assert sampler._priority[[0, 1]].tolist() == [7 + 1e-6] * 2  # the max priority seen
+    sampler.sort()  # their old entries leave; the newest stay above slot 7 (same priority)
+    assert sampler.ranking.tolist() == [1, 0, 7, 6, 5, 4, 3, 2]
+
+
+def test_duplicates_past_one_percent_trigger_the_sort():
+    rb = _filled(3000, capacity=3000)
+    sampler = _sampler(rb)
+    for n in (16, 14):  # 30 overwrites: not past 1% of 3030 entries
+        rb.extend(TensorDict(x=torch.zeros(n), batch_size=[n]))
+    assert sampler._duplicates == 30 and len(sampler.ranking) == 3030
+    rb.extend(TensorDict(x=torch.zeros(1), batch_size=[1]))  # 31 > 30
+    assert sampler._duplicates == 0 and len(sampler.ranking) == 3000
+    assert sorted(sampler.ranking.tolist()) == list(range(3000))
+
+
+def test_beta_anneals_to_its_final_value():
+    rb = _filled(16, beta=0.4, beta_final=1.0, beta_steps=10)
+    sampler = _sampler(rb)
+    betas = []
+    for _ in range(12):
+        betas.append(sampler._beta)
+        rb.sample()
+    assert betas[0] == 0.4 and betas[5] == pytest.approx(0.4 + 0.6 * 5 / 10)
+    assert betas[10] == betas[11] == 1.0
+
+
+def test_cer_forces_the_newest_with_weight_one():
+    torch.manual_seed(2)
+    rb = _filled(32, strategy="cp", capacity=64, n_latest=2)
+    assert isinstance(_sampler(rb), RankPrioritizedSampler)
+    batch = rb.sample()
+    assert batch["index"][-2:].tolist() == [30, 31]
+    assert batch["priority_weight"][-2:].tolist() == [1.0, 1.0]
+
+
+@pytest.mark.parametrize("strategy", ["p", "cp", "ph", "chp"])
+def test_state_dict_round_trip(strategy):
+    from tests.test_replay_state import _build
+
+    torch.manual_seed(0)
+    rb = _build(strategy, prioritization="rank")
+    _fill(rb)
+    _use(rb)
+    copy = _build(strategy, prioritization="rank")
+    copy.load_state_dict(rb.state_dict())
+    _assert_same(_next_samples(rb, 7), _next_samples(copy, 7))
+
+
+def test_unknown_prioritization_is_refused():
+    with pytest.raises(ValueError, match=r"replay.prioritization='ranked'.*proportional, rank"):
+        make_replay_buffer("p", 64, 16, prioritization="ranked")
+
+
+@pytest.mark.slow
+def test_dqn_with_rank_based_per_learns_cartpole(dqn_cfg):
+    from chapter_trl.algos.dqn import make_agent
+    from chapter_trl.loop import train
+
+    cfg = dqn_cfg("seed=1", "total_frames=60000", "replay.strategy=p", "replay.prioritization=rank")
+    summary = train(cfg, make_agent, action="discrete")
+    assert summary["converged"], summary
+    assert summary["confirm_mean"] >= 475
