@@ -16,6 +16,7 @@ from torchrl.envs.transforms import Transform
 
 from chapter_trl.replay.samplers import (
     AnnealedPrioritizedSampler,
+    BetaSchedule,
     CombinedSampler,
     RankPrioritizedSampler,
     UniformSampler,
@@ -128,7 +129,7 @@ def make_replay_buffer(
             if prioritization == "proportional"
             else RankPrioritizedSampler
         )
-        sampler = per(capacity, alpha, beta, beta_final=beta_final, beta_steps=beta_steps, eps=eps)
+        sampler = per(capacity, alpha, BetaSchedule(beta, beta_final, beta_steps), eps=eps)
     elif sampler is None:
         sampler = UniformSampler()
     if "c" in letters:

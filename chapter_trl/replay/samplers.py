@@ -4,6 +4,7 @@ and the CER wrapper."""
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -25,35 +26,38 @@ class UniformSampler(RandomSampler):
         return None
 
 
+@dataclass(frozen=True)
+class BetaSchedule:
+    """PER's importance-sampling exponent, annealed linearly from ``start`` to ``final`` over
+    ``steps`` calls to ``sample`` (one per update), as in Schaul et al. (2015); constant at
+    ``start`` without ``steps``."""
+
+    start: float
+    final: float = 1.0
+    steps: int | None = None
+
+    def at(self, n_samples: int) -> float:
+        if not self.steps:
+            return self.start
+        return self.start + min(1.0, n_samples / self.steps) * (self.final - self.start)
+
+
 class AnnealedPrioritizedSampler(PrioritizedSampler):
-    """TorchRL's PrioritizedSampler with beta annealed linearly from ``beta`` to ``beta_final``
-    over ``beta_steps`` calls to ``sample`` (one per update), as in Schaul et al. (2015).
+    """TorchRL's PrioritizedSampler with beta following a ``BetaSchedule``.
 
     Priorities are stored as (p + eps)^alpha; pass p = |TD error| to ``update_priority``.
     Importance weights are TorchRL's: (N P(i))^-beta / max_j (N P(j))^-beta, j over the buffer.
     """
 
-    def __init__(
-        self,
-        max_capacity: int,
-        alpha: float,
-        beta: float,
-        beta_final: float = 1.0,
-        beta_steps: int | None = None,
-        eps: float = 1e-6,
-    ):
-        super().__init__(max_capacity, alpha, beta, eps=eps)
-        self._beta0 = beta
-        self._beta_final = beta_final
-        self._beta_steps = beta_steps
+    def __init__(self, max_capacity: int, alpha: float, schedule: BetaSchedule, eps: float = 1e-6):
+        super().__init__(max_capacity, alpha, schedule.start, eps=eps)
+        self.schedule = schedule
         self._n_samples = 0
 
     def sample(self, storage: Storage, batch_size: int):
         out = super().sample(storage, batch_size)
         self._n_samples += 1
-        if self._beta_steps:
-            frac = min(1.0, self._n_samples / self._beta_steps)
-            self._beta = self._beta0 + frac * (self._beta_final - self._beta0)
+        self._beta = self.schedule.at(self._n_samples)
         return out
 
     def state_dict(self) -> dict[str, Any]:
@@ -183,25 +187,21 @@ class RankPrioritizedSampler(Sampler):
     Writes and draws are O(batch); the sort, O(n log n), is amortised over ``sort_every`` updates.
 
     Importance weights, normalised by the largest in the buffer (that of rank n):
-    w_i = (n P(i))^-beta / max_j (n P(j))^-beta = (rank_i / n)^(alpha beta); beta anneals from
-    ``beta`` to ``beta_final`` over ``beta_steps`` calls to ``sample``. Draws use torch's global
-    RNG, so a seeded run repeats.
+    w_i = (n P(i))^-beta / max_j (n P(j))^-beta = (rank_i / n)^(alpha beta), beta following a
+    ``BetaSchedule``. Draws use torch's global RNG, so a seeded run repeats.
     """
 
     def __init__(
         self,
         max_capacity: int,
         alpha: float,
-        beta: float,
-        beta_final: float = 1.0,
-        beta_steps: int | None = None,
+        schedule: BetaSchedule,
         eps: float = 1e-6,
         sort_every: int = 1000,
     ):
         super().__init__()
-        self._capacity = max_capacity
-        self._alpha, self._beta, self._beta0 = alpha, beta, beta
-        self._beta_final, self._beta_steps = beta_final, beta_steps
+        self._capacity, self._alpha, self.schedule = max_capacity, alpha, schedule
+        self._beta = schedule.start
         self._eps, self.sort_every = eps, sort_every
         # cumulative rank mass: _cum[k] = sum_{r=1}^{k+1} r^-alpha (room for the duplicates)
         size = 2 * max_capacity + 64
@@ -250,9 +250,7 @@ class RankPrioritizedSampler(Sampler):
         index = torch.from_numpy(self._entries[n - 1 - ranks])
         weights = ((ranks + 1) / n) ** (self._alpha * self._beta)
         self._n_samples += 1
-        if self._beta_steps:
-            frac = min(1.0, self._n_samples / self._beta_steps)
-            self._beta = self._beta0 + frac * (self._beta_final - self._beta0)
+        self._beta = self.schedule.at(self._n_samples)
         return index, {"priority_weight": torch.from_numpy(weights).float()}
 
     def update_priority(self, index, priority, *, storage=None) -> None:
