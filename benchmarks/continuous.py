@@ -38,7 +38,7 @@ TASKS = {
 }
 RUNS = [("ddpg", "baseline"), ("ddpg", "cp"), ("td3", "baseline"), ("td3", "cp")]
 # FetchReach: HER is the technique that matters (its goal reward is sparse); its hyperparameters
-# (the HER paper's input normalisation) come from recipes/tuned/ddpg/FetchReach-v4.yaml;
+# (the HER paper's input normalisation) come from chapter_trl/tuned/ddpg/FetchReach-v4.yaml;
 # `pip install -e '.[robotics]'`
 TASK_RUNS = {"FetchReach-v4": [("ddpg", "baseline"), ("ddpg", "h"), ("td3", "h")]}
 

@@ -7,9 +7,12 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.runlog import WANDB_MODES
+from chapter_trl.schema import register
 from chapter_trl.tasks import get_task
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "recipes" / "config"
+register()  # the recipes' defaults lists name the schemas
+
+CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # shipped in the wheel, beside the code
 
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
@@ -19,22 +22,27 @@ class ConfigError(ValueError):
     """A config value that cannot work; the message names the key, the value and what is allowed."""
 
 
-TUNED_DIR = CONFIG_DIR.parent / "tuned"
+TUNED_DIR = CONFIG_DIR.parent / "tuned"  # chapter_trl/tuned/<recipe>/<task>.yaml
 
 
 def load_config(name: str, overrides: list[str] = ()) -> DictConfig:
-    """Compose ``recipes/config/<name>.yaml`` with command-line style ``key=value`` overrides,
+    """Compose ``chapter_trl/conf/<name>.yaml`` with command-line style ``key=value`` overrides,
     and the task's tuned hyperparameters under them (see ``tuned_overrides``)."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import ConfigCompositionException
 
-    if GlobalHydra.instance().is_initialized():
-        # inside a hydra app (a study job): compose from its config path, recipes/config too
-        cfg = compose(config_name=name, overrides=list(overrides))
-        return _recompose_with_tuned(name, cfg, overrides)
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(config_name=name, overrides=list(overrides))
-        return _recompose_with_tuned(name, cfg, overrides)
+    try:
+        if GlobalHydra.instance().is_initialized():
+            # inside a hydra app (a study job): compose from its config path, chapter_trl/conf
+            cfg = compose(config_name=name, overrides=list(overrides))
+            return _recompose_with_tuned(name, cfg, overrides)
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = compose(config_name=name, overrides=list(overrides))
+            return _recompose_with_tuned(name, cfg, overrides)
+    except ConfigCompositionException as err:  # a wrong type: the schema's message names it
+        cause = f"\n{err.__cause__}" if err.__cause__ else ""
+        raise ConfigError(f"{err}{cause}") from err
 
 
 def with_tuned(name: str, cfg: DictConfig) -> DictConfig:
@@ -57,7 +65,7 @@ def _recompose_with_tuned(name: str, cfg: DictConfig, overrides) -> DictConfig:
 
 def tuned_file(name: str, cfg: DictConfig) -> Path | None:
     """The tuned hyperparameters ``cfg.tuned`` selects for recipe ``name``: ``auto`` picks
-    ``recipes/tuned/<name>/<task>.yaml`` (a goal task falls back on its base task's file) when
+    ``chapter_trl/tuned/<name>/<task>.yaml`` (a goal task falls back on its base task's file) when
     there is one, as rl-baselines3-zoo keeps hyperparameters per env; ``none`` picks none; any
     other value names a file there."""
     folder = TUNED_DIR / name
@@ -85,6 +93,17 @@ def tuned_overrides(name: str, cfg: DictConfig) -> list[str]:
     return [*values, f"tuned={path.stem}"]
 
 
+# keys added after runs were made, at the value that behaves as before the key existed; with null
+# and [] they count as unset, so a run made before the key keeps its study name and can resume
+NEUTRAL_DEFAULTS = {"replay.prioritization": "proportional"}
+
+
+def is_unset(key: str, value) -> bool:
+    """Whether ``key=value`` says nothing a config without the key would not (null, [], or the
+    ``NEUTRAL_DEFAULTS`` value of a key added later)."""
+    return value is None or value == [] or NEUTRAL_DEFAULTS.get(key, object()) == value
+
+
 def flatten(tree: dict, prefix: str = "") -> dict:
     """{"a": {"b": 1}} -> {"a.b": 1}: config keys as they are written on the command line."""
     out = {}
@@ -110,8 +129,12 @@ def _require(ok: bool, key: str, value, allowed: str) -> None:
 
 
 def validate(cfg: DictConfig, action: str) -> None:
-    """Raise ConfigError for the first bad value; ``action`` is the algorithm's action kind."""
+    """Raise ConfigError for the first bad value; ``action`` is the algorithm's action kind.
+    Types were checked when the config was composed (``chapter_trl/schema.py``)."""
     task = get_task(cfg.task)  # unknown task -> ValueError listing the known ones
+    _require(cfg.seed >= 0, "seed", cfg.seed, "an integer >= 0 (numpy seeds are unsigned)")
+    _require(cfg.num_threads >= 1, "num_threads", cfg.num_threads, "an integer >= 1")
+    _check_device(cfg.device)
     _require(
         task.action == action,
         "task",
@@ -225,6 +248,29 @@ def build_component(key: str, spec):
     except Exception as err:  # noqa: BLE001 - import and constructor errors alike
         cause = err.__cause__ or err
         raise ConfigError(f"{key}={plain!r} could not be built: {cause}") from err
+
+
+def _check_device(device: str) -> None:
+    """A device torch knows and this machine has, named before any tensor goes there."""
+    import torch
+
+    try:
+        kind = torch.device(device).type
+    except (RuntimeError, TypeError) as err:
+        raise ConfigError(f"device={device!r} is not a device torch knows ({err})") from err
+    available = {
+        "cpu": True,
+        "cuda": torch.cuda.is_available(),
+        "mps": torch.backends.mps.is_available(),
+    }
+    _require(
+        available.get(kind, False),
+        "device",
+        device,
+        "cpu"
+        + "".join(f" or {k}" for k, ok in available.items() if ok and k != "cpu")
+        + f" (no {kind} device on this machine)",
+    )
 
 
 def to_yaml(cfg: DictConfig) -> str:

@@ -442,7 +442,10 @@ def technique_effects(design: Design, runs, scores) -> str:
         )
     if skipped:
         lines.append("")
-        lines.append("Matched cells left out (fewer than 2 seeds of both): " + "; ".join(skipped))
+        lines.append(
+            f"Left out: {len(skipped)} matched cells with fewer than 2 seeds finished in both "
+            "(listed under Missing)."
+        )
     return "\n".join(lines)
 
 
@@ -741,7 +744,9 @@ def write_report(
         "",
         "Area under the eval curve over the budget, 0 = the random policy, 1 = the threshold "
         "(see `chapter_trl/report.py`). Random policy's score per cell: "
-        + ", ".join(f"{c} {v:.1f}" if v is not None else f"{c} unknown" for c, v in randoms.items())
+        + ", ".join(
+            f"{c} {v:.1f}" if v is not None else f"{c} (no run yet)" for c, v in randoms.items()
+        )
         + ".",
         "",
         "## Per technique",

@@ -8,7 +8,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.checkpoint import has_checkpoint
-from chapter_trl.config import ConfigError, flatten
+from chapter_trl.config import ConfigError, flatten, is_unset
 
 # keys that may differ between a run and its resumption
 RESUME_FREE_KEYS = ("resume", "run_dir", "logger.progress")
@@ -52,7 +52,9 @@ def _refuse_changed_config(cfg: DictConfig, path: Path) -> None:
     changed = [
         f"  {key}: {saved.get(key)!r} -> {now.get(key)!r}"
         for key in sorted(set(saved) | set(now))
-        if saved.get(key) != now.get(key) and not key.startswith(RESUME_FREE_KEYS)
+        if saved.get(key) != now.get(key)
+        and not key.startswith(RESUME_FREE_KEYS)
+        and not (key not in saved and is_unset(key, now[key]))  # a key added since, unset
     ]
     if changed:
         raise ConfigError(

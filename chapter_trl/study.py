@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.checkpoint import POINTER, remove_checkpoints
-from chapter_trl.config import ConfigError, flatten, load_config, override_value
+from chapter_trl.config import ConfigError, flatten, is_unset, load_config, override_value
 from chapter_trl.replay import STRATEGIES, parse_strategy
 from chapter_trl.runlog import atomic_write_text
 
@@ -34,9 +35,6 @@ RECIPES = {
 }
 # keys that name where and how a run is written, not what it learns: left out of the hash
 HASH_FREE = ("run_dir", "resume", "logger.", "checkpoint.")
-# keys added after studies began, left out of the hash at the value that behaves as before the key
-# existed, so that earlier runs keep their names (a new key with a null default needs no entry)
-HASH_NEUTRAL = {"replay.prioritization": "proportional"}
 
 
 @dataclass(frozen=True)
@@ -86,14 +84,10 @@ def config_hash(cfg: DictConfig) -> str:
     """12 hex digits of the resolved config, without the keys in ``HASH_FREE`` and without unset
     values (null, []): a key added later with such a default leaves every earlier run's name, and
     so its place in a study, as it was. A key added with any other default renames every run,
-    unless ``HASH_NEUTRAL`` lists it with that default."""
+    unless ``config.NEUTRAL_DEFAULTS`` lists it with that default. Numbers are hashed as floats."""
     flat = flatten(OmegaConf.to_container(cfg, resolve=True))
-    kept = {
-        k: v
-        for k, v in flat.items()
-        if v not in (None, []) and not k.startswith(HASH_FREE) and HASH_NEUTRAL.get(k) != v
-    }
-    text = json.dumps(kept, sort_keys=True, default=str)
+    kept = {k: v for k, v in flat.items() if not is_unset(k, v) and not k.startswith(HASH_FREE)}
+    text = json.dumps({k: _canonical(v) for k, v in kept.items()}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
@@ -132,21 +126,45 @@ def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
     write_design(study)
     cfg = run_config(study, c, strategy, seed)
     run_dir = Path(cfg.run_dir)
-    if finished(run_dir):
-        if not cfg.checkpoint.keep_final:  # a kill between the summary and the clean-up left it
-            remove_checkpoints(run_dir)
-        return f"{job}: finished earlier, skipped ({run_dir})"
-    resumed = ""
-    if (run_dir / POINTER).exists():
-        resumed = f", resumed at frame {json.loads((run_dir / POINTER).read_text())['frames']}"
-    import importlib
+    with run_lock(run_dir) as mine:
+        if not mine:
+            return f"{job}: running in another process, skipped ({run_dir})"
+        if finished(run_dir):
+            if not cfg.checkpoint.keep_final:  # a kill between summary and clean-up left it
+                remove_checkpoints(run_dir)
+            return f"{job}: finished earlier, skipped ({run_dir})"
+        resumed = ""
+        if (run_dir / POINTER).exists():
+            resumed = f", resumed at frame {json.loads((run_dir / POINTER).read_text())['frames']}"
+        import importlib
 
-    from chapter_trl.loop import train
+        from chapter_trl.loop import train
 
-    module, action = RECIPES[c.recipe]
-    summary = train(cfg, importlib.import_module(module).make_agent, action=action)
+        module, action = RECIPES[c.recipe]
+        summary = train(cfg, importlib.import_module(module).make_agent, action=action)
     state = "stopped" if summary["stopped_early"] else "done"
     return f"{job}: {state}{resumed}, {summary['frames']} frames ({run_dir})"
+
+
+@contextmanager
+def run_lock(run_dir: Path):
+    """Yields whether this process holds ``<run_dir>.lock`` (an exclusive ``flock``, released
+    when the process ends, however it ends). A study killed and started again while a worker
+    of the first still trains a run (loky's workers can outlive their parent) then skips that
+    run instead of training it twice into one folder. On NFS, flock may not hold across hosts."""
+    import fcntl
+
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    with open(run_dir.with_name(run_dir.name + ".lock"), "w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def write_design(study: DictConfig) -> None:
@@ -170,6 +188,18 @@ def write_design(study: DictConfig) -> None:
     path = folder / "study.yaml"
     if not path.exists() or path.read_text() != text:
         atomic_write_text(path, text)
+
+
+def _canonical(value):
+    """Numbers as floats, so a name does not hang on how a number was written (a yaml ``10`` is
+    ``10.0`` once the schema types the key as float)."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int | float):
+        return float(value)
+    if isinstance(value, list):
+        return [_canonical(v) for v in value]
+    return value
 
 
 def _container(node) -> dict:

@@ -1,18 +1,6 @@
-"""DQN recipe: ``python recipes/dqn.py task=Acrobot-v1 replay.strategy=cp seed=3``."""
+"""DQN: the script form of ``python -m chapter_trl.recipes.dqn`` (same arguments)."""
 
-import hydra
-
-from chapter_trl.algos.dqn import make_agent
-from chapter_trl.config import with_tuned
-from chapter_trl.loop import train
-from chapter_trl.runlog import summary_line
-
-
-@hydra.main(config_path="config", config_name="dqn", version_base="1.3")
-def main(cfg):
-    cfg = with_tuned("dqn", cfg)  # the task's tuned hyperparameters, under the command line
-    print(summary_line(train(cfg, make_agent, action="discrete")))
-
+from chapter_trl.recipes.dqn import main
 
 if __name__ == "__main__":
     main()

@@ -1,23 +1,6 @@
-"""A study, run as one hydra multirun: ``python recipes/study.py study=paper``.
+"""A study: the script form of ``python -m chapter_trl.recipes.study`` (same arguments)."""
 
-Each job is one (seed, cell, strategy) of the study's sweep (``recipes/config/study/<name>.yaml``);
-hydra's launcher runs them: ``hydra/launcher=local`` (joblib, 2 at a time: the default),
-``slurm`` (submitit), ``ray_cluster`` (Ray). Running the same command again skips finished runs
-and resumes interrupted ones from their checkpoints. ``python -m chapter_trl.report <study.dir>``
-reports it.
-"""
-
-import hydra
-
-from chapter_trl.study import run_job
-
-
-@hydra.main(config_path="config", config_name="study", version_base="1.3")
-def main(cfg):
-    line = run_job(cfg.study, cfg.cell, cfg.strategy, cfg.seed)
-    print(line, flush=True)
-    return line
-
+from chapter_trl.recipes.study import main
 
 if __name__ == "__main__":
     main()

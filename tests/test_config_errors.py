@@ -47,7 +47,36 @@ TABLE = [
     ("ddpg", "task=CartPole-v1", "task='CartPole-v1'", "continuous actions"),
     ("dqn", "task=Pendulum-v1", "task='Pendulum-v1'", "discrete actions"),
     ("dqn", "resume=/no/such/run", "resume='/no/such/run'", "no such run folder"),
+    ("dqn", "device=cuda", "device='cuda'", "cpu"),  # these machines have no GPU
+    ("dqn", "device=banana", "device='banana'", "not a device torch knows"),
+    ("dqn", "seed=-1", "seed=-1", ">= 0"),
+    ("dqn", "num_threads=0", "num_threads=0", ">= 1"),
+    ("ddpg", "num_threads=-2", "num_threads=-2", ">= 1"),
 ]
+if __import__("torch").cuda.is_available():
+    TABLE = [t for t in TABLE if t[1] != "device=cuda"]
+
+# A wrong type fails when the config is composed (chapter_trl/schema.py), naming the key, the
+# value and the type.
+TYPES = [
+    ("dqn", "total_frames=abc", "full_key: total_frames", "'abc'", "Integer"),
+    ("dqn", "stop_on_convergence=maybe", "full_key: stop_on_convergence", "'maybe'", "bool"),
+    ("dqn", "optim.lr=fast", "full_key: optim.lr", "'fast'", "Float"),
+    ("dqn", "network.hidden=[a,b]", "network.hidden", "'a'", "int"),
+    ("dqn", "replay.her_k=0.5", "full_key: replay.her_k", "'0.5'", "Integer"),
+    ("ddpg", "td3.policy_delay=two", "full_key: td3.policy_delay", "'two'", "Integer"),
+    ("ddpg", "network.normalize_inputs=sure", "network.normalize_inputs", "'sure'", "bool"),
+]
+
+
+@pytest.mark.parametrize("recipe,override,key,value,type_", TYPES, ids=[t[1] for t in TYPES])
+def test_a_wrong_type_fails_at_composition(recipe, override, key, value, type_, dqn_cfg, ddpg_cfg):
+    from chapter_trl.config import ConfigError
+
+    with pytest.raises(ConfigError) as err:
+        (dqn_cfg if recipe == "dqn" else ddpg_cfg)(override)
+    message = str(err.value)
+    assert key in message and value in message and type_ in message, message
 
 
 @pytest.mark.parametrize("recipe,overrides,named,allowed", TABLE, ids=[t[1] for t in TABLE])
@@ -73,3 +102,23 @@ def test_resume_with_a_changed_config_is_refused_with_a_diff(dqn_cfg, tmp_path):
     with pytest.raises(ValueError, match="already holds a checkpoint; pass resume=auto"):
         train(dqn_cfg(*short), make_agent, action="discrete")
     assert sorted((tmp_path / "run").rglob("*")) == files  # nothing written
+
+
+def test_a_run_from_before_a_key_existed_resumes_while_the_key_is_unset(dqn_cfg, tmp_path):
+    """A key added later (null, [], or its NEUTRAL_DEFAULTS value) does not block resuming a run
+    whose saved config predates it; setting it to anything else does."""
+    from omegaconf import OmegaConf
+
+    from chapter_trl.config import ConfigError
+    from chapter_trl.rundir import _refuse_changed_config
+
+    cfg = dqn_cfg()
+    old = OmegaConf.to_container(cfg, resolve=True)
+    for key in ("sampler", "transforms", "prioritization"):
+        del old["replay"][key]
+    folder = tmp_path / "old"
+    folder.mkdir()
+    OmegaConf.save(OmegaConf.create(old), folder / "config.yaml")
+    _refuse_changed_config(cfg, folder)  # no error
+    with pytest.raises(ConfigError, match=r"replay.prioritization: None -> 'rank'"):
+        _refuse_changed_config(dqn_cfg("replay.prioritization=rank"), folder)

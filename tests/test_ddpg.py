@@ -164,7 +164,7 @@ def test_normalisers_are_shared_by_actor_critic_and_targets_and_saved(ddpg_cfg):
 @pytest.mark.slow
 def test_ddpg_her_solves_fetch_reach(ddpg_cfg):
     pytest.importorskip("gymnasium_robotics")
-    # recipes/tuned/ddpg/FetchReach-v4.yaml: input normalisation, [256, 256], 10k frames
+    # chapter_trl/tuned/ddpg/FetchReach-v4.yaml: input normalisation, [256, 256], 10k frames
     cfg = ddpg_cfg("task=FetchReach-v4", "replay.strategy=h")
     assert cfg.tuned == "FetchReach-v4" and cfg.network.normalize_inputs
     summary = train(cfg, ddpg.make_agent, action="continuous")

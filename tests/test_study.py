@@ -38,7 +38,7 @@ def test_hash_names_what_is_learned_not_where_it_is_written():
     )
     assert config_hash(load_config("dqn", ["task=CartPole-v1", "seed=1"])) != config_hash(base)
     rank = load_config("dqn", ["task=CartPole-v1", "replay.prioritization=rank"])
-    assert config_hash(rank) != config_hash(base)  # proportional, the default, is HASH_NEUTRAL
+    assert config_hash(rank) != config_hash(base)  # proportional, the default, is NEUTRAL_DEFAULTS
     # a key added with a null default keeps every earlier run's name
     grown = OmegaConf.create(OmegaConf.to_container(base))
     grown.replay.future_key = None
@@ -192,7 +192,7 @@ def committed_runs():
 @pytest.mark.parametrize("name,folder", committed_runs())
 def test_committed_study_runs_keep_their_names(name, folder):
     """A config change that renamed these runs would make the study's command redo them: the
-    shipped config must still hash each committed run to its folder (or HASH_NEUTRAL must
+    shipped config must still hash each committed run to its folder (or NEUTRAL_DEFAULTS must
     list the new key)."""
     from chapter_trl.report import load_design, parse_folder_name
 
@@ -200,3 +200,36 @@ def test_committed_study_runs_keep_their_names(name, folder):
     cell, strategy, seed = parse_folder_name(folder.name, load_design(folder.parents[1]))
     run = run_config(cfg.study, cells(cfg.study)[cell], strategy, seed)
     assert Path(run.run_dir).name == folder.name
+
+
+def test_a_run_held_by_another_process_is_skipped(tmp_path):
+    """While one process holds a run's lock (a worker of a killed study still training it), the
+    same job elsewhere is skipped, not trained twice into the same folder."""
+    from chapter_trl.study import run_lock
+
+    cfg = study_config("smoke", [f"study.dir={tmp_path}"])
+    run_dir = Path(run_config(cfg.study, cells(cfg.study)["CartPole-v1"], "c", 0).run_dir)
+    run_dir.parent.mkdir(parents=True)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(run_dir.with_name(run_dir.name + ".lock"))],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert holder.stdout.readline().strip() == "locked"
+    try:
+        assert "running in another process, skipped" in run_job(cfg.study, "CartPole-v1", "c", 0)
+        assert not run_dir.exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    with run_lock(run_dir) as mine:  # released when its holder died
+        assert mine
+
+
+HOLD = """
+import fcntl, sys, time
+f = open(sys.argv[1], "w")
+fcntl.flock(f, fcntl.LOCK_EX)
+print("locked", flush=True)
+time.sleep(60)
+"""

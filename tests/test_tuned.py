@@ -1,5 +1,5 @@
-"""Per-task tuned hyperparameters (recipes/tuned/<recipe>/<task>.yaml): picked by ``tuned=auto``,
-under the command line, off with ``tuned=none``."""
+"""Per-task tuned hyperparameters (chapter_trl/tuned/<recipe>/<task>.yaml): picked by
+``tuned=auto``, under the command line, off with ``tuned=none``."""
 
 import pytest
 from omegaconf import OmegaConf

@@ -7,7 +7,7 @@ num_threads: 1          # measured: 2 threads gain 10% alone and run 3x slower b
 run_dir: null           # null: a new timestamped folder under runs/
 resume: null            # null, auto (continue run_dir if it holds a checkpoint), or a run folder
 stop_on_convergence: true
-tuned: auto             # auto: recipes/tuned/<recipe>/<task>.yaml if any; none; or a file name there
+tuned: auto             # auto: chapter_trl/tuned/<recipe>/<task>.yaml if any; none; or a file name there
 
 collector:
   frames_per_batch: 16

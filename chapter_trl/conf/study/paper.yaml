@@ -20,7 +20,7 @@ study:
     Acrobot-v1:
       recipe: dqn
       strategies: [baseline, c, p, cp]
-      overrides: {total_frames: 100_000}     # zoo hyperparameters: recipes/tuned/dqn/Acrobot-v1.yaml
+      overrides: {total_frames: 100_000}     # zoo hyperparameters: chapter_trl/tuned/dqn/Acrobot-v1.yaml
     BitFlip-20:                   # benchmarks/bitflip.py's settings, 2,500 frames a bit
       recipe: dqn
       overrides:
@@ -38,7 +38,7 @@ study:
     Pendulum-v1-goal:             # scored at the eval goal: Pendulum's own reward
       recipe: ddpg
       overrides: {total_frames: 20_000}
-    FetchReach-v4:                # the robotics extra; recipes/tuned/ddpg/FetchReach-v4.yaml
+    FetchReach-v4:                # the robotics extra; chapter_trl/tuned/ddpg/FetchReach-v4.yaml
       recipe: ddpg
       overrides: {total_frames: 10_000}
     LunarLander-v3-goal:          # the slowest cell: last in each seed's round

@@ -1,0 +1,19 @@
+"""DDPG / TD3 recipe: ``python -m chapter_trl.recipes.ddpg task=Pendulum-v1 algo=td3``
+(or ``python recipes/ddpg.py ...``, or ``chapter-trl-ddpg ...`` once installed)."""
+
+import hydra
+
+from chapter_trl.algos.ddpg import make_agent
+from chapter_trl.config import with_tuned
+from chapter_trl.loop import train
+from chapter_trl.runlog import summary_line
+
+
+@hydra.main(config_path="../conf", config_name="ddpg", version_base="1.3")
+def main(cfg):
+    cfg = with_tuned("ddpg", cfg)  # the task's tuned hyperparameters, under the command line
+    print(summary_line(train(cfg, make_agent, action="continuous")))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,24 @@
+"""A study, run as one hydra multirun: ``python recipes/study.py study=paper`` (or
+``python -m chapter_trl.recipes.study``, ``chapter-trl-study`` once installed).
+
+Each job is one (seed, cell, strategy) of the study's sweep
+(``chapter_trl/conf/study/<name>.yaml``); hydra's launcher runs them: ``hydra/launcher=local``
+(joblib, 2 at a time: the default), ``slurm`` (submitit), ``ray_cluster`` (Ray). Running the
+same command again skips finished runs and resumes interrupted ones from their checkpoints.
+``python -m chapter_trl.report <study.dir>`` reports it.
+"""
+
+import hydra
+
+from chapter_trl.study import run_job
+
+
+@hydra.main(config_path="../conf", config_name="study", version_base="1.3")
+def main(cfg):
+    line = run_job(cfg.study, cfg.cell, cfg.strategy, cfg.seed)
+    print(line, flush=True)
+    return line
+
+
+if __name__ == "__main__":
+    main()
