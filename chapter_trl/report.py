@@ -165,9 +165,9 @@ def load_runs(study_dir: Path, design: Design) -> tuple[dict[tuple[str, str, int
     """The finished runs by (cell, strategy, seed), and notes on the folders that were not used."""
     runs: dict[tuple[str, str, int], Run] = {}
     notes = []
-    for folder in sorted((study_dir / "runs").glob("*")):
+    for folder in sorted(p for p in (study_dir / "runs").glob("*") if p.is_dir()):  # no locks
         key = parse_folder_name(folder.name, design)
-        if key is None or not folder.is_dir():
+        if key is None:
             notes.append(f"`{folder.name}`: not a run of this study's cells, ignored")
             continue
         summary = folder / "summary.json"

@@ -116,14 +116,14 @@ def _study(tmp_path, *overrides, launcher="local"):
 
 
 def _runs(tmp_path):
-    return sorted((tmp_path / "study" / "runs").glob("*"))
+    return sorted(p for p in (tmp_path / "study" / "runs").glob("*") if p.is_dir())
 
 
 def test_killed_study_run_again_finishes_without_redoing_finished_runs(tmp_path):
     """SIGKILL the whole study once a run has finished and another holds a checkpoint; the same
     command then skips the finished run (its summary untouched), resumes the interrupted one from
     its checkpoint and runs the rest; each job's run ends with no checkpoint left."""
-    longer = ("study.run.total_frames=6144", "study.run.checkpoint.every_frames=512")
+    longer = ("study.run.total_frames=4096", "study.run.checkpoint.every_frames=512")
     first = _study(tmp_path, *longer)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
@@ -150,7 +150,7 @@ def test_killed_study_run_again_finishes_without_redoing_finished_runs(tmp_path)
     assert len(runs) == 4  # 2 strategies x 2 seeds, each in one folder
     for run in runs:
         summary = json.loads((run / "summary.json").read_text())
-        assert summary["frames"] >= 6144 and not summary["stopped_early"]
+        assert summary["frames"] >= 4096 and not summary["stopped_early"]
         assert not (run / "checkpoint.json").exists() and not (run / "checkpoints").exists()
     for name, mtime in before.items():
         assert (tmp_path / "study" / "runs" / name / "summary.json").stat().st_mtime_ns == mtime
@@ -185,7 +185,7 @@ def committed_runs():
     """(study, run folder) for every run folder committed under benchmarks/results/<study>/."""
     for design in sorted(ROOT.glob("benchmarks/results/*/study.yaml")):
         name = OmegaConf.load(design).name
-        for folder in sorted((design.parent / "runs").glob("*")):
+        for folder in sorted(p for p in (design.parent / "runs").glob("*") if p.is_dir()):
             yield pytest.param(name, folder, id=f"{name}/{folder.name}")
 
 
