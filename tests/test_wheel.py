@@ -17,6 +17,14 @@ IGNORE = shutil.ignore_patterns(
 )
 
 
+def _has_setuptools(major: int) -> bool:
+    try:
+        import setuptools
+    except ImportError:
+        return False
+    return int(setuptools.__version__.split(".")[0]) >= major
+
+
 def _run(args, **kw):
     out = subprocess.run(args, capture_output=True, text=True, timeout=600, **kw)
     assert out.returncode == 0, (out.stdout + out.stderr)[-3000:]
@@ -28,7 +36,9 @@ def test_installed_wheel_runs_a_recipe_from_another_folder_with_its_tuned_file(t
     shutil.copytree(ROOT, source, ignore=IGNORE)
     wheels, site, elsewhere = tmp_path / "wheels", tmp_path / "site", tmp_path / "elsewhere"
     pip = [sys.executable, "-m", "pip", "-q"]
-    _run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", wheels, source])
+    # offline when this environment already has the build backend pyproject.toml asks for
+    isolation = ["--no-build-isolation"] if _has_setuptools(68) else []
+    _run([*pip, "wheel", "--no-deps", *isolation, "-w", wheels, source])
     (wheel,) = wheels.glob("chapter_trl-*.whl")
     _run([*pip, "install", "--no-deps", "--target", site, wheel])
     shutil.rmtree(source)
