@@ -4,15 +4,12 @@
 import hydra
 
 from chapter_trl.algos.ddpg import make_agent
-from chapter_trl.config import with_tuned
-from chapter_trl.loop import train
-from chapter_trl.runlog import summary_line
+from chapter_trl.recipes import run
 
 
 @hydra.main(config_path="../conf", config_name="ddpg", version_base="1.3")
 def main(cfg):
-    cfg = with_tuned("ddpg", cfg)  # the task's tuned hyperparameters, under the command line
-    print(summary_line(train(cfg, make_agent, action="continuous")))
+    run("ddpg", cfg, make_agent, action="continuous")
 
 
 if __name__ == "__main__":

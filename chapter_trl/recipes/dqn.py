@@ -4,15 +4,12 @@
 import hydra
 
 from chapter_trl.algos.dqn import make_agent
-from chapter_trl.config import with_tuned
-from chapter_trl.loop import train
-from chapter_trl.runlog import summary_line
+from chapter_trl.recipes import run
 
 
 @hydra.main(config_path="../conf", config_name="dqn", version_base="1.3")
 def main(cfg):
-    cfg = with_tuned("dqn", cfg)  # the task's tuned hyperparameters, under the command line
-    print(summary_line(train(cfg, make_agent, action="discrete")))
+    run("dqn", cfg, make_agent, action="discrete")
 
 
 if __name__ == "__main__":
