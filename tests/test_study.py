@@ -182,11 +182,20 @@ def test_other_launchers_run_the_jobs(tmp_path, launcher, plugin):
 
 
 def committed_runs():
-    """(study, run folder) for every run folder committed under benchmarks/results/<study>/."""
-    for design in sorted(ROOT.glob("benchmarks/results/*/study.yaml")):
-        name = OmegaConf.load(design).name
-        for folder in sorted(p for p in (design.parent / "runs").glob("*") if p.is_dir()):
-            yield pytest.param(name, folder, id=f"{name}/{folder.name}")
+    """(study, run folder): for every (cell, strategy) committed under benchmarks/results/<study>/,
+    its lowest seed's folder (the seed is one key of the hash like any other)."""
+    from chapter_trl.report import load_design, parse_folder_name
+
+    for design_file in sorted(ROOT.glob("benchmarks/results/*/study.yaml")):
+        root = design_file.parent
+        design = load_design(root)
+        first = {}
+        for folder in sorted(p for p in (root / "runs").glob("*") if p.is_dir()):
+            cell, strategy, seed = parse_folder_name(folder.name, design)
+            if (cell, strategy) not in first or seed < first[(cell, strategy)][0]:
+                first[(cell, strategy)] = (seed, folder)
+        for _, folder in sorted(first.values(), key=lambda item: item[1].name):
+            yield pytest.param(design.name, folder, id=f"{design.name}/{folder.name}")
 
 
 @pytest.mark.parametrize("name,folder", committed_runs())
