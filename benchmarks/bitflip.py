@@ -1,12 +1,12 @@
 """The HER paper's Figure 1 on chapter_trl: success rate of DQN and DQN+HER on BitFlip-n.
 
 Each (n, strategy, seed) is one `recipes/dqn.py` run with a frame budget that grows with n:
-``--frames-per-bit`` x n up to n = 40, and beyond that x ``--growth`` for every 10 more bits (the
-frames HER needs grow about 3x per 10 bits here: ~23k at n = 30, ~70k at 40, 172k at 50), so
-n = 50 gets 250k and n = 64 845k. A run stops early once success >= 0.9 is confirmed over 100
-episodes. ``--report`` also draws the figure (success rate against n, per seed) to
-``benchmarks/results/bitflip.png``; ``python -m chapter_trl.report <study> --bitflip <jsonl>``
-puts it in a study's report.
+``--frames-per-bit`` x n up to n = 40, and beyond that x ``--growth`` for every 10 more bits
+(the frames HER needs grow about 3x per 10 bits here: ~23k at n = 30, ~70k at 40, 170-230k at
+50), so n = 50 gets 375k and n = 64 2.2M (at x2, 250k left one n = 50 seed of two at 0.55 and
+rising). A run stops early once success >= 0.9 is confirmed over 100 episodes. ``--report``
+also draws the figure (success rate against n, per seed) to ``benchmarks/results/bitflip.png``;
+``python -m chapter_trl.report <study> --bitflip <jsonl>`` puts it in a study's report.
 Results append to a JSON-lines file, one line per run, and runs already there are skipped, so
 the same command resumes an interrupted sweep or extends it with more n or seeds.
 
@@ -85,7 +85,7 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=list(STRATEGIES), choices=list(STRATEGIES))
     parser.add_argument("--frames-per-bit", type=int, default=2500)
     parser.add_argument(
-        "--growth", type=float, default=2.0, help="budget x this per 10 bits past 40"
+        "--growth", type=float, default=3.0, help="budget x this per 10 bits past 40"
     )
     parser.add_argument("--report", action="store_true", help="print the table; run nothing")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bitflip.jsonl"))
