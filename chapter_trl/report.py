@@ -399,7 +399,7 @@ def technique_effects(design: Design, runs, scores) -> str:
         "| steps to convergence, with / without [95% CI] |",
         "| --- | --- | ---: | --- | --- |",
     ]
-    skipped = []
+    skipped = 0  # matched cells without 2+ seeds in both (the Missing list names them)
     for letter in "cph":
         pairs = []
         for cell, spec in design.cells.items():
@@ -418,7 +418,7 @@ def technique_effects(design: Design, runs, scores) -> str:
             ):
                 usable.append((cell, without, with_, seeds))
             else:
-                skipped.append(f"{cell} {without} -> {with_} ({len(seeds)} matched seeds)")
+                skipped += 1
         if not usable:
             lines.append(f"| {letter.upper()} | none with 2+ matched seeds | | | |")
             continue
@@ -443,7 +443,7 @@ def technique_effects(design: Design, runs, scores) -> str:
     if skipped:
         lines.append("")
         lines.append(
-            f"Left out: {len(skipped)} matched cells with fewer than 2 seeds finished in both "
+            f"Left out: {skipped} matched cells with fewer than 2 seeds finished in both "
             "(listed under Missing)."
         )
     return "\n".join(lines)
