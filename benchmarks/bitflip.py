@@ -43,7 +43,8 @@ def run(n: int, strategy: str, seed: int, frames: int, run_root: Path) -> dict:
             f"replay.strategy={strategy}",
             f"seed={seed}",
             f"total_frames={frames}",
-            f"run_dir={run_root / f'bitflip{n}-{strategy}-s{seed}'}",
+            # the budget is in the name: a run is never resumed under another budget
+            f"run_dir={run_root / f'bitflip{n}-{strategy}-s{seed}-f{frames}'}",
             "loss.gamma=0.98",
             "replay.batch_size=256",
             "replay.capacity=1000000",
