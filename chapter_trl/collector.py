@@ -27,6 +27,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 import torch
+from gymnasium.utils import EzPickle
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
@@ -72,6 +73,7 @@ class EnvCollector:
         self.obs_keys = list(spaces)
         self._obs_spec = {k: (s.shape, s.dtype) for k, s in spaces.items()}
         self.frames = 0
+        self.restarted: list[int] = []  # envs whose episode restarted on the last restore
         self.obs = {
             k: np.zeros((n_envs, *shape), dtype) for k, (shape, dtype) in self._obs_spec.items()
         }
@@ -163,8 +165,9 @@ class EnvCollector:
 
     # --- checkpointing -------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        """Frames collected, the envs mid-episode and the observations they are at. Envs that do
-        not pickle (Box2D's LunarLander) are saved as None and reset on restore."""
+        """Frames collected, the envs mid-episode and the observations they are at. Envs whose
+        pickle would not hold their state (``_pickled``) are saved as None; on restore their
+        episode restarts and ``restarted`` lists them."""
         return {
             "frames": self.frames,
             "envs": [_pickled(env) for env in self.envs],
@@ -181,13 +184,18 @@ class EnvCollector:
         self.is_init[:] = state["is_init"]
         self.ep_return[:] = state["ep_return"]
         self.ep_length[:] = state["ep_length"]
+        self.restarted = []
         for i, saved in enumerate(state["envs"]):
-            if saved is not None:
+            env = None if saved is None else pickle.loads(saved)
+            if env is not None and not _rebuilt_by_pickle(env):
                 self.envs[i].close()
-                self.envs[i] = pickle.loads(saved)
-            else:  # the episode restarts
-                self._write(self.obs, i, self.envs[i].reset()[0])
-                self.is_init[i], self.ep_return[i], self.ep_length[i] = True, 0.0, 0
+                self.envs[i] = env
+                continue
+            if env is not None:  # a checkpoint written before EzPickle envs were left out
+                env.close()
+            self._write(self.obs, i, self.envs[i].reset()[0])  # the episode restarts
+            self.is_init[i], self.ep_return[i], self.ep_length[i] = True, 0.0, 0
+            self.restarted.append(i)
 
     def shutdown(self) -> None:
         for env in self.envs:
@@ -195,7 +203,23 @@ class EnvCollector:
 
 
 def _pickled(env: gym.Env) -> bytes | None:
+    """``env`` mid-episode as bytes, or None where its pickle would not hold its state: envs that
+    do not pickle, and those that pickle as their constructor arguments (``_rebuilt_by_pickle``)."""
+    if _rebuilt_by_pickle(env):
+        return None
     try:
         return pickle.dumps(env)
     except Exception:  # noqa: BLE001 - any env that cannot be pickled is reset on restore
         return None
+
+
+def _rebuilt_by_pickle(env: gym.Env) -> bool:
+    """Whether ``env`` or an env it wraps is gymnasium's ``EzPickle`` (the Box2D and MuJoCo envs,
+    Fetch included): those pickle as their constructor arguments, so unpickling gives a new env
+    that was never reset (LunarLander then fails its first step), not the episode in progress."""
+    while True:
+        if isinstance(env, EzPickle):
+            return True
+        if not isinstance(env, gym.Wrapper):
+            return False
+        env = env.env

@@ -27,6 +27,7 @@ from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.evaluation import Convergence, Evaluator
 from chapter_trl.replay import (
     buffer_state_dict,
+    end_episodes,
     load_buffer_state_dict,
     make_replay_buffer,
     parse_strategy,
@@ -307,6 +308,7 @@ def restore(saved, saved_dir, rb, agent, evaluator, convergence, collector) -> P
     for key, value in saved["convergence"].items():
         setattr(convergence, key, value)
     collector.load_state_dict(saved["collector"])
+    end_episodes(rb, collector.restarted)  # episodes cut at the checkpoint end there
     torch.set_rng_state(saved["rng"]["torch"])
     np.random.set_state(saved["rng"]["numpy"])
     return saved["progress"]

@@ -12,7 +12,7 @@ import torch
 
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.checkpoint import CheckpointError, read_checkpoint
-from chapter_trl.loop import train
+from chapter_trl.loop import StopRequest, train
 
 REPO = Path(__file__).resolve().parents[1]
 RUN = [sys.executable, str(REPO / "tests" / "helpers" / "run_dqn.py")]
@@ -177,3 +177,43 @@ def test_same_seed_gives_identical_losses_and_returns(tmp_path, dqn_cfg):
     assert len(rows[0]["train/loss.csv"]) == 1008  # (2528 - 512) / 2 updates
     assert rows[0]["train/loss.csv"] == rows[1]["train/loss.csv"]
     assert rows[0]["train/episode_return.csv"] == rows[1]["train/episode_return.csv"]
+
+
+class _StopAfter32Batches(StopRequest):
+    """The loop's stop request, as if SIGTERM came during the 32nd batch."""
+
+    @property
+    def requested(self) -> bool:
+        self._reads += 1
+        return self._reads >= 32
+
+    @requested.setter
+    def requested(self, value: bool) -> None:
+        self._reads = 0
+
+
+def test_a_run_on_an_env_that_cannot_be_pickled_mid_episode_resumes(tmp_path, dqn_cfg, monkeypatch):
+    # LunarLander (Box2D) comes back from a pickle as a new env that was never reset: the resumed
+    # run restarts its episode, and HER ends the cut episode at the checkpoint (found by a study
+    # whose LunarLander-v3-goal runs failed their first step on resume).
+    cfg = dqn_cfg(
+        "task=LunarLander-v3-goal",
+        "replay.strategy=h",
+        "collector.frames_per_batch=16",
+        "collector.init_random_frames=256",
+        "total_frames=768",
+        "stop_on_convergence=false",
+        "eval.every_episodes=1000",
+        "resume=auto",
+    )
+    with monkeypatch.context() as m:
+        m.setattr("chapter_trl.loop.StopRequest", _StopAfter32Batches)
+        stopped = train(cfg, make_agent, action="discrete")
+    assert stopped["stopped_early"] and stopped["frames"] == 512
+    resumed = train(cfg, make_agent, action="discrete")
+    assert resumed["frames"] == 768 and not resumed["stopped_early"]
+    state, _ = read_checkpoint(tmp_path / "run")
+    her = state["buffer"]["_her"]
+    assert her["n_written"] == 768
+    assert her["ep_last"][511] == 511  # the episode cut at the checkpoint ends there ...
+    assert her["ep_first"][512] == 512  # ... and the steps after it start a new one

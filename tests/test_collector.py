@@ -1,5 +1,7 @@
 """The collector's batches are the envs' own transitions: replayed on fresh envs they match."""
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -150,3 +152,31 @@ def test_unpicklable_envs_restart_their_episode_on_restore():
 def test_frames_per_batch_must_divide_among_envs(n_envs, frames_per_batch):
     with pytest.raises(ValueError, match="collector.frames_per_batch=16.*collector.n_envs"):
         collector(n_envs=n_envs, frames_per_batch=frames_per_batch)
+
+
+@pytest.mark.parametrize("task", ["LunarLander-v3", "LunarLander-v3-goal"])
+def test_ezpickle_envs_restart_their_episode_on_restore(task):
+    # Box2D (and MuJoCo) envs pickle as their constructor arguments: the unpickled env was never
+    # reset and LunarLander's first step fails. They are saved as None and restarted instead.
+    t = get_task(task)
+    make = lambda: make_gym_env(t)  # noqa: E731
+    zeros = lambda k: torch.zeros(k, dtype=torch.int64)  # noqa: E731
+    kw = {"frames_per_batch": 8, "total_frames": 64, "n_envs": 2}
+    a = EnvCollector(make, RandomPolicy(4), zeros, **kw)
+    next(iter(a))
+    state = a.state_dict()
+    assert state["envs"] == [None, None]
+    old = {**state, "envs": [pickle.dumps(env) for env in a.envs]}  # a checkpoint from before
+    for saved in (state, old):
+        b = EnvCollector(make, RandomPolicy(4), zeros, **kw)
+        b.load_state_dict(saved)
+        assert b.restarted == [0, 1] and b.is_init.all() and (b.ep_length == 0).all()
+        assert next(iter(b)).shape == (4, 2)
+
+
+def test_picklable_envs_are_not_restarted():
+    c = collector()
+    next(iter(c))
+    d = collector()
+    d.load_state_dict(c.state_dict())
+    assert d.restarted == []

@@ -192,3 +192,42 @@ def test_bad_her_values_are_named(kw, named):
     kw = {"goal_task": ReachGoal(), **kw}
     with pytest.raises(ValueError, match=named):
         make_replay_buffer("h", 100, 10, **kw)
+
+
+def _cut_then_next_episode(n_envs):
+    """Each env's episode 0 cut after 7 of its 20 steps (no done: a resume restarted it), then
+    its whole episode 1 (10 steps)."""
+    stream = episode_stream(n_envs, [[20, 10]] * n_envs)
+    return stream[: 7 * n_envs], stream[20 * n_envs :]
+
+
+@pytest.mark.parametrize("n_envs", [1, 3])
+def test_an_episode_cut_on_resume_ends_where_it_was_cut(n_envs):
+    torch.manual_seed(0)
+    cut, following = _cut_then_next_episode(n_envs)
+    rb = make_replay_buffer("h", 500, 64, goal_task=ReachGoal(), n_envs=n_envs)
+    write(rb, cut, chunk=n_envs)
+    rb.end_episodes(range(n_envs))
+    write(rb, following, chunk=2 * n_envs)
+    batch = relabelled_samples(rb)
+    check_relabelled(batch, "future")  # goals from the transition's own episode only
+    b = batch[batch["her_relabelled"]]
+    from_cut = b["observation"][:, 0] % 2 == 0  # episode ids per env: 0, 1 / 2, 3 / ...
+    assert from_cut.any(), "the cut episode counts as finished: its steps are relabelled"
+    assert (b["desired_goal"][from_cut, 1] <= 7).all(), "a goal from past the cut"
+
+
+def test_store_mode_relabels_an_episode_cut_on_resume_with_the_next_write():
+    torch.manual_seed(0)
+    cut, following = _cut_then_next_episode(1)
+    rb = make_replay_buffer("h", 1000, 32, her_mode="store", her_k=2, goal_task=ReachGoal())
+    write(rb, cut, chunk=1)
+    rb.end_episodes([0])
+    write(rb, following, chunk=5)
+    assert len(rb) == (7 + 10) * 3  # originals + 2 copies each, the cut episode's included
+    stored = rb[:]
+    copies = stored[stored["desired_goal"][:, 0] < 1000]
+    assert torch.equal(copies["desired_goal"][:, 0], copies["observation"][:, 0])
+    from_cut = copies["observation"][:, 0] == 0
+    assert from_cut.sum() == 14 and (copies["desired_goal"][from_cut, 1] <= 7).all()
+    assert stored[-1]["desired_goal"][0] >= 1000  # the newest write is an original (CER)

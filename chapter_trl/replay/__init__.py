@@ -174,6 +174,13 @@ def make_replay_buffer(
     return rb
 
 
+def end_episodes(rb: TensorDictReplayBuffer, envs) -> None:
+    """Tell ``rb`` that the running episodes of ``envs`` ended at their latest stored step (the
+    collector restarted them on resume). Only HER keeps episodes; other buffers need nothing."""
+    if envs and hasattr(rb, "end_episodes"):
+        rb.end_episodes(envs)
+
+
 def buffer_state_dict(rb: TensorDictReplayBuffer) -> dict:
     """``rb.state_dict()`` with only the filled rows of the storage: TorchRL saves the whole
     preallocated storage (a 1e6-slot BitFlip buffer is ~440 MB however little of it is used).

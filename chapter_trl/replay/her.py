@@ -212,6 +212,22 @@ class HindsightReplayBuffer(_Hindsight):
         self._running_first = np.where(done[-1], -1, first[-1])
         self._n_written += n
 
+    def end_episodes(self, envs) -> None:
+        """End the running episode of each env in ``envs`` at its latest stored step: the
+        collector restarted those episodes (a resumed run whose envs could not be restored
+        mid-episode), so the steps it writes next belong to new episodes, not to these."""
+        s, cap = self.n_envs, self._capacity
+        oldest = max(0, self._n_written - cap)
+        for e in envs:
+            first = self._running_first[e]
+            if first < 0:
+                continue
+            last = self._n_written - s + e  # env e's latest write position
+            start = max(first, oldest)
+            start += (last - start) % s  # on env e's stride
+            self._last[np.arange(start, last + 1, s) % cap] = last
+            self._running_first[e] = -1
+
     # --- sampling ------------------------------------------------------------------------------
     def _sample(self, batch_size: int) -> tuple[Any, dict]:
         data, info = super()._sample(batch_size)
@@ -309,6 +325,14 @@ class HindsightStoreReplayBuffer(_Hindsight):
             raise ValueError(f"replay.her_k={k!r} is not allowed; her_mode=store needs an integer")
         super().__init__(k=int(k), n_envs=n_envs, **kwargs)
         self._running: list[list[TensorDictBase]] = [[] for _ in range(n_envs)]
+        self._cut: set[int] = set()  # envs whose running episode ended without a done
+
+    def end_episodes(self, envs) -> None:
+        """End the running episode of each env in ``envs`` where it is: the collector restarted
+        those episodes (a resumed run whose envs could not be restored mid-episode). Their
+        relabelled copies are written with the next batch, before its originals (so CER's newest
+        indices stay real transitions)."""
+        self._cut.update(int(e) for e in envs)
 
     def extend(self, tensordicts: TensorDictBase, *, update_priority: bool | None = None):
         tensordicts = tensordicts.reshape(-1)
@@ -322,6 +346,11 @@ class HindsightStoreReplayBuffer(_Hindsight):
         columns = td.view(-1, self.n_envs)
         done = columns.get(("next", "done")).reshape(columns.shape)
         copies = []
+        for e in sorted(self._cut):
+            if self._running[e]:
+                copies.append(self._relabelled(torch.cat(self._running[e])))
+                self._running[e] = []
+        self._cut.clear()
         for e in range(self.n_envs):
             begin = 0
             for t in torch.nonzero(done[:, e]).reshape(-1).tolist():
