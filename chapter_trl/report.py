@@ -296,6 +296,11 @@ def read_seed_table(path: Path = SEED_TABLE) -> dict[str, dict[str, str]]:
     return out
 
 
+def studied_strategies(design: Design) -> list[str]:
+    """The table's rows: the strategies some cell of the study runs, in the usual order."""
+    return [s for s in STRATEGIES if any(design.applies(c, s) for c in design.cells)]
+
+
 def convergence_table(design: Design, runs, unit: str, seed_table=None) -> str:
     stats = cell_stats(design, runs, unit)
     header, align = ["strategy"], ["---"]
@@ -306,7 +311,7 @@ def convergence_table(design: Design, runs, unit: str, seed_table=None) -> str:
             header.append(f"seed paper: {SEED_COLUMNS[cell]}")
             align.append("---:")
     lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(align) + " |"]
-    for strategy in STRATEGIES:
+    for strategy in studied_strategies(design):
         row = [f"`{strategy}`"]
         for cell in design.cells:
             row.append(_stat_text(stats[strategy][cell]) if cell in stats[strategy] else "N/A")
@@ -722,9 +727,14 @@ def write_report(
         "",
         "Each cell: median over seeds [95% bootstrap CI] and the seeds that converged (an eval "
         "reaching the task's threshold, confirmed over fresh episodes). "
-        f"{MARK}: a run that did not converge counts at its budget. N/A: the strategy does not "
-        "apply (no goal version of the task). The seed paper's columns (one seed, CartPole-v0 "
-        "solved at 200, LunarLander-v2; N/A there = not run or did not converge) are beside ours.",
+        f"{MARK}: a run that did not converge counts at its budget. N/A: the study does not run "
+        "the strategy on that cell (no goal version of the task)."
+        + (
+            " The seed paper's columns (one seed, CartPole-v0 solved at 200, LunarLander-v2; N/A "
+            "there = not run or did not converge) are beside ours."
+            if seeds and any(c in SEED_COLUMNS for c in design.cells)
+            else ""
+        ),
         "",
         f"### {UNITS['episodes'].capitalize()}",
         "",

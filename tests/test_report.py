@@ -233,6 +233,7 @@ def test_report_file_lists_missing_and_shows_the_seed_paper(study):
     assert f"70{MARK} [" in text and " 2/3 |" in text
     assert "- B-goal `ch`: seeds 2" in text
     assert "| `h` | N/A |" in text
+    assert "| `p` |" not in text  # no cell runs it: no row
     assert (study / "figures" / "curves_A.png").exists()
     assert "17 of 18 runs finished" in text
 
