@@ -211,6 +211,16 @@ def test_committed_study_runs_keep_their_names(name, folder):
     assert Path(run.run_dir).name == folder.name
 
 
+def test_a_failing_job_says_so_at_once_and_the_study_fails(tmp_path):
+    # hydra keeps a failed job's error until the whole sweep ends; each job prints it when it fails
+    proc = _study(tmp_path, "seed=0", "++study.run.optim.lr=-1")
+    out, _ = proc.communicate(timeout=300)
+    assert proc.returncode != 0
+    failed = [line for line in out.splitlines() if ": FAILED: " in line]
+    assert len(failed) == 2, out[-3000:]  # seed 0 of the smoke study: baseline and c
+    assert all("optim.lr=-1" in line for line in failed), failed
+
+
 def test_a_run_held_by_another_process_is_skipped(tmp_path):
     """While one process holds a run's lock (a worker of a killed study still training it), the
     same job elsewhere is skipped, not trained twice into the same folder."""

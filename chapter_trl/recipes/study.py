@@ -8,6 +8,8 @@ same command again skips finished runs and resumes interrupted ones from their c
 ``python -m chapter_trl.report <study.dir>`` reports it.
 """
 
+import sys
+
 import hydra
 
 from chapter_trl.study import run_job
@@ -15,7 +17,17 @@ from chapter_trl.study import run_job
 
 @hydra.main(config_path="../conf", config_name="study", version_base="1.3")
 def main(cfg):
-    line = run_job(cfg.study, cfg.cell, cfg.strategy, cfg.seed)
+    try:
+        line = run_job(cfg.study, cfg.cell, cfg.strategy, cfg.seed)
+    except Exception as err:
+        # hydra's launchers keep a failed job's error until the sweep ends: say it now
+        print(
+            f"{cfg.cell} {cfg.strategy} seed {cfg.seed}: FAILED: {type(err).__name__}: {err} "
+            "(the other jobs go on; the study ends with this error)",
+            file=sys.stderr,
+            flush=True,
+        )
+        raise
     print(line, flush=True)
     return line
 
