@@ -610,7 +610,10 @@ def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
         for ax in axes[:, j]:
             ax.set_xscale("log")
             ax.set_xlabel("replay capacity")
-            ax.legend(fontsize=7)
+            if ax.lines:
+                ax.legend(fontsize=7)
+            else:  # no finished run yet: say so instead of an empty frame
+                ax.text(0.5, 0.5, "no runs yet", ha="center", va="center", transform=ax.transAxes)
         axes[0, j].set_ylabel("steps to convergence (median, 95% CI)")
         axes[1, j].set_ylabel("normalised score (mean over seeds)")
         axes[0, j].set_title(task, fontsize=10)
