@@ -722,7 +722,9 @@ def write_report(
     parts = [
         f"# Study `{design.name}`",
         "",
-        f"Made by `python -m chapter_trl.report {study_dir}` from the run folders under "
+        f"Made by `python -m chapter_trl.report {study_dir}"
+        + (f" --bitflip {bitflip}" if bitflip is not None else "")
+        + "` from the run folders under "
         f"`{study_dir}/runs` ({len(runs)} of {expected} runs finished). Run or complete the "
         f"study with `python recipes/study.py study={design.name}`.",
         "",
