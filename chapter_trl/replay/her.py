@@ -203,9 +203,7 @@ class HindsightReplayBuffer(_Hindsight):
         # episodes that started in earlier writes and end here: write their end back
         oldest = max(0, self._n_written + n - cap)
         for e in np.flatnonzero((self._running_first >= 0) & done.any(0)):
-            start = max(self._running_first[e], oldest)
-            start += (pos[0, e] - start) % s  # on env e's stride
-            self._last[np.arange(start, pos[0, e], s) % cap] = last[0, e]
+            self._end_running(e, pos[0, e], last[0, e], oldest)
         slots = pos.reshape(-1) % cap
         self._first[slots] = first.reshape(-1)
         self._last[slots] = last.reshape(-1)
@@ -216,17 +214,21 @@ class HindsightReplayBuffer(_Hindsight):
         """End the running episode of each env in ``envs`` at its latest stored step: the
         collector restarted those episodes (a resumed run whose envs could not be restored
         mid-episode), so the steps it writes next belong to new episodes, not to these."""
-        s, cap = self.n_envs, self._capacity
-        oldest = max(0, self._n_written - cap)
+        oldest = max(0, self._n_written - self._capacity)
         for e in envs:
-            first = self._running_first[e]
-            if first < 0:
+            if self._running_first[e] < 0:
                 continue
-            last = self._n_written - s + e  # env e's latest write position
-            start = max(first, oldest)
-            start += (last - start) % s  # on env e's stride
-            self._last[np.arange(start, last + 1, s) % cap] = last
+            nxt = self._n_written + e  # env e's next write position
+            self._end_running(e, nxt, nxt - self.n_envs, oldest)
             self._running_first[e] = -1
+
+    def _end_running(self, e: int, nxt: int, last: int, oldest: int) -> None:
+        """Mark ``last`` as the end of env ``e``'s running episode at each of its positions still
+        stored (from ``oldest``) before ``nxt``, env e's next write position."""
+        s = self.n_envs
+        start = max(self._running_first[e], oldest)
+        start += (nxt - start) % s  # on env e's stride
+        self._last[np.arange(start, nxt, s) % self._capacity] = last
 
     # --- sampling ------------------------------------------------------------------------------
     def _sample(self, batch_size: int) -> tuple[Any, dict]:
