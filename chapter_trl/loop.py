@@ -106,7 +106,14 @@ class Progress:
 
 def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], action: str) -> dict:
     """Train until ``total_frames`` (or convergence, if ``stop_on_convergence``); returns the
-    summary also written to ``<run_dir>/summary.json``. ``resume`` continues a checkpointed run."""
+    summary also written to ``<run_dir>/summary.json``. ``resume`` continues a checkpointed run.
+    SIGTERM / SIGINT from the first line on (setup included): finish the batch, checkpoint,
+    return; the handlers they had come back however ``train`` ends."""
+    with StopRequest() as stop:
+        return _train(cfg, make_agent, action, stop)
+
+
+def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
     # Everything that can reject the config runs before the first env step.
     validate(cfg, action)
     task = get_task(cfg.task)
@@ -157,7 +164,6 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         write_checkpoint(run_dir, p.frames, state, rb if memmap else None)
 
     start = time.perf_counter() - p.wall_time_s
-    stop = StopRequest()  # SIGTERM / SIGINT: finish the batch, checkpoint, return
     pbar = tqdm(total=cfg.total_frames, initial=p.frames, unit="f", disable=not cfg.logger.progress)
     for data in collector:
         # 1. store what was collected
@@ -216,8 +222,8 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
             break
 
     pbar.close()
-    stop.uninstall()
-    if cfg.checkpoint.keep_final or stop.requested:
+    stopped = stop.requested  # the loop ended on a signal (one arriving later changes nothing)
+    if cfg.checkpoint.keep_final or stopped:
         checkpoint()  # the final state: a stopped run resumes from here
     collector.shutdown()
     evaluator.close()
@@ -236,7 +242,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
         else convergence.best_eval_mean,
         "last_eval": {k.removeprefix("eval/"): float(v) for k, v in p.last_metrics.items()},
         "success_rate": _float_or_none(p.last_metrics.get("eval/success_rate")),
-        "stopped_early": stop.requested,
+        "stopped_early": stopped,
         "frames": p.frames,
         "episodes": p.episodes,
         "updates": agent.n_updates,
@@ -246,7 +252,7 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
     log.write_summary(summary)
     log.plot(f"{cfg.task} {cfg.replay.strategy} seed {cfg.seed}", task.threshold)
     log.close()
-    if not (cfg.checkpoint.keep_final or stop.requested):
+    if not (cfg.checkpoint.keep_final or stopped):
         remove_checkpoints(run_dir)  # after the summary: a kill in between leaves a finished run
     return summary
 
@@ -265,7 +271,10 @@ class StopRequest:
     def _request(self, signum, frame) -> None:
         self.requested = True
 
-    def uninstall(self) -> None:
+    def __enter__(self) -> StopRequest:
+        return self
+
+    def __exit__(self, *exc) -> None:
         for sig, handler in self._old.items():
             signal.signal(sig, handler)
 

@@ -17,6 +17,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
+import os
+import signal
+import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,6 +127,9 @@ def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
     job = f"{cell} {strategy} seed {seed}"
     if strategy not in c.strategies or seed >= c.seeds:
         return f"{job}: not in the study (strategies {', '.join(c.strategies)}; {c.seeds} seeds)"
+    stop_on_signals()
+    if stopping():
+        return f"{job}: not started, the study is stopping (a stop signal)"
     write_design(study)
     cfg = run_config(study, c, strategy, seed)
     run_dir = Path(cfg.run_dir)
@@ -142,8 +149,42 @@ def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
 
         module, action = RECIPES[c.recipe]
         summary = train(cfg, importlib.import_module(module).make_agent, action=action)
+    if summary["stopped_early"]:  # the loop took the signal: no job of this process starts
+        _STOP["requested"] = True
     state = "stopped" if summary["stopped_early"] else "done"
     return f"{job}: {state}{resumed}, {summary['frames']} frames ({run_dir})"
+
+
+# A stop signal ends a study gently: every running run checkpoints (the loop's StopRequest), no
+# job starts after it, and the same command resumes. Each job returns normally ("not started")
+# rather than raising: hydra's launchers record an exception as a failed job and go on, and
+# joblib, on a failed job, kills its other workers, which may be writing their checkpoints.
+_STOP = {"requested": False}
+
+
+def stop_on_signals() -> None:
+    """SIGTERM and SIGINT mark this process as stopping and pass the signal on to its
+    multiprocessing children (joblib's workers, each then checkpointing its run); a second signal
+    ends the process at once. Installed by the study's launching process and by every job, so
+    it holds where jobs run in that process (``n_jobs=1``) and in workers between two runs."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, _on_stop_signal)
+
+
+def stopping() -> bool:
+    """Whether a stop signal reached this process, or a run of it stopped on one."""
+    return _STOP["requested"]
+
+
+def _on_stop_signal(signum, frame) -> None:
+    if _STOP["requested"]:
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+        return
+    _STOP["requested"] = True
+    for child in multiprocessing.active_children():
+        os.kill(child.pid, signum)
 
 
 @contextmanager

@@ -153,8 +153,17 @@ def test_nan_stops_the_run_naming_the_step_and_keeps_the_last_checkpoint(
         "checkpoint.every_frames=256",
         "stop_on_convergence=false",
     )
-    with pytest.raises(FloatingPointError, match="non-finite loss at update 300"):
-        train(cfg, make_agent, action="discrete")
+
+    def mine(signum, frame): ...
+
+    old = signal.signal(signal.SIGTERM, mine)
+    try:
+        with pytest.raises(FloatingPointError, match="non-finite loss at update 300"):
+            train(cfg, make_agent, action="discrete")
+        # the loop's stop handler is gone: a study running jobs in one process still hears SIGTERM
+        assert signal.getsignal(signal.SIGTERM) is mine
+    finally:
+        signal.signal(signal.SIGTERM, old)
     state, _ = read_checkpoint(tmp_path / "run")
     assert state["agent"]["n_updates"] < 300
     assert all(

@@ -159,6 +159,44 @@ def test_killed_study_run_again_finishes_without_redoing_finished_runs(tmp_path)
     assert (tmp_path / "study" / "study.yaml").exists()
 
 
+@pytest.mark.parametrize("n_jobs", [1, 2])
+def test_sigterm_stops_the_study_after_its_runs_checkpoint(tmp_path, n_jobs):
+    """SIGTERM to the study's process alone, once its runs are midway: each running run
+    checkpoints, no other job starts (in one process, hydra would otherwise go on to the next job;
+    with joblib's workers, the study passes the signal on), and the study exits 1. The same
+    command then resumes the stopped runs and finishes the study."""
+    longer = ("study.run.total_frames=4096", "study.run.checkpoint.every_frames=512")
+    first = _study(tmp_path, *longer, f"hydra.launcher.n_jobs={n_jobs}")
+    deadline = time.monotonic() + 300
+    while not [r for r in _runs(tmp_path) if (r / "checkpoint.json").exists()]:
+        assert first.poll() is None, first.communicate()[0][-3000:]
+        assert time.monotonic() < deadline, "no run reached its first checkpoint"
+        time.sleep(0.1)
+    time.sleep(1.0)  # past its setup: the signal finds it training
+    first.send_signal(signal.SIGTERM)
+    out, _ = first.communicate(timeout=120)
+    assert first.returncode == 1, out[-3000:]
+    assert "the study was stopped by a signal" in out
+    stopped = [line for line in out.splitlines() if ": stopped, " in line]
+    not_started = [
+        line for line in out.splitlines() if "not started, the study is stopping" in line
+    ]
+    assert len(stopped) == n_jobs and len(not_started) == 4 - n_jobs, out[-3000:]
+    runs = _runs(tmp_path)
+    assert len(runs) == n_jobs
+    for run in runs:
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["stopped_early"] and summary["frames"] < 4096
+        assert (run / "checkpoint.json").exists()
+
+    if n_jobs == 2:  # (the one-process study resumes the same way; its run costs suite time)
+        second = _study(tmp_path, *longer, "hydra.launcher.n_jobs=2")
+        out, _ = second.communicate(timeout=600)
+        assert second.returncode == 0, out[-3000:]
+        assert out.count("resumed at frame") == 2
+        assert len(_runs(tmp_path)) == 4
+
+
 @pytest.mark.parametrize(
     "launcher,plugin",
     [

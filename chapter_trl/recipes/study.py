@@ -12,11 +12,20 @@ import sys
 
 import hydra
 
-from chapter_trl.study import run_job
+from chapter_trl.study import run_job, stop_on_signals, stopping
+
+
+def main():
+    """The sweep; a stop signal (SIGTERM, Ctrl-C) lets the running runs checkpoint, starts no
+    other, and ends the study with status 1 (the same command resumes it)."""
+    stop_on_signals()
+    sweep()
+    if stopping():
+        sys.exit("the study was stopped by a signal; the same command resumes it")
 
 
 @hydra.main(config_path="../conf", config_name="study", version_base="1.3")
-def main(cfg):
+def sweep(cfg):
     try:
         line = run_job(cfg.study, cfg.cell, cfg.strategy, cfg.seed)
     except Exception as err:
