@@ -30,9 +30,15 @@ from results import RESUMABLE, Results, exit_if_stopped
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.config import load_config
 from chapter_trl.loop import train
-from chapter_trl.report import bitflip_figure
-
-STRATEGIES = {"DQN": "baseline", "DQN+HER": "h"}
+from chapter_trl.report import (
+    BITFLIP_FRAMES_PER_BIT,
+    BITFLIP_GROWTH,
+    BITFLIP_NS,
+    BITFLIP_SEEDS,
+    bitflip_budget,
+    bitflip_figure,
+)
+from chapter_trl.report import BITFLIP_METHODS as STRATEGIES
 
 
 def run(n: int, strategy: str, seed: int, frames: int, run_root: Path) -> dict:
@@ -74,19 +80,14 @@ def run(n: int, strategy: str, seed: int, frames: int, run_root: Path) -> dict:
     }
 
 
-def budget(n: int, frames_per_bit: int, growth: float) -> int:
-    """Frames for BitFlip-n: ``frames_per_bit * n``, times ``growth`` per 10 bits past 40."""
-    return int(round(frames_per_bit * n * growth ** max(0.0, (n - 40) / 10), -3))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--ns", type=int, nargs="+", default=[10, 20, 30, 40, 50, 64])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--ns", type=int, nargs="+", default=list(BITFLIP_NS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(BITFLIP_SEEDS))
     parser.add_argument("--methods", nargs="+", default=list(STRATEGIES), choices=list(STRATEGIES))
-    parser.add_argument("--frames-per-bit", type=int, default=2500)
+    parser.add_argument("--frames-per-bit", type=int, default=BITFLIP_FRAMES_PER_BIT)
     parser.add_argument(
-        "--growth", type=float, default=3.0, help="budget x this per 10 bits past 40"
+        "--growth", type=float, default=BITFLIP_GROWTH, help="budget x this per 10 bits past 40"
     )
     parser.add_argument("--report", action="store_true", help="print the table; run nothing")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bitflip.jsonl"))
@@ -99,7 +100,7 @@ def main() -> None:
         for name in args.methods:
             strategy = STRATEGIES[name]
             for seed in args.seeds:
-                frames = budget(n, args.frames_per_bit, args.growth)
+                frames = bitflip_budget(n, args.frames_per_bit, args.growth)
                 done = results.has(n=n, strategy=strategy, seed=seed, budget_frames=frames)
                 if done or args.report:
                     continue
@@ -117,7 +118,7 @@ def main() -> None:
         f"x{args.growth:g} per 10 bits past 40"
     )
     print(f"{'n':>4} {'frames':>8}" + "".join(f"{name:>26}" for name in STRATEGIES))
-    budgets = {n: budget(n, args.frames_per_bit, args.growth) for n in args.ns}
+    budgets = {n: bitflip_budget(n, args.frames_per_bit, args.growth) for n in args.ns}
     for n, frames in budgets.items():
         row = {}
         for name, strategy in STRATEGIES.items():

@@ -660,12 +660,27 @@ def bitflip_figure(rows: list[dict], path: Path) -> Path:
     return path
 
 
+# benchmarks/bitflip.py's sweep (its defaults): Figure 1's design, so the report can say what of
+# it has not run. The budget grows with n: frames_per_bit x n up to n = 40, x growth per 10 bits
+# beyond (HER needs ~3x the frames per 10 more bits here).
+BITFLIP_NS = (10, 20, 30, 40, 50, 64)
+BITFLIP_SEEDS = (0, 1, 2)
+BITFLIP_METHODS = {"DQN": "baseline", "DQN+HER": "h"}
+BITFLIP_FRAMES_PER_BIT, BITFLIP_GROWTH = 2500, 3.0
+
+
+def bitflip_budget(
+    n: int, frames_per_bit: int = BITFLIP_FRAMES_PER_BIT, growth: float = BITFLIP_GROWTH
+) -> int:
+    """Frames for BitFlip-n: ``frames_per_bit * n``, times ``growth`` per 10 bits past 40."""
+    return int(round(frames_per_bit * n * growth ** max(0.0, (n - 40) / 10), -3))
+
+
 def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
+    """Figure 1 at the sweep's budgets (runs at other budgets, from earlier budget rules, are
+    left out), and the design's runs that have not run yet."""
     rows = [json.loads(line) for line in Path(jsonl).read_text().splitlines() if line.strip()]
-    # for each n the largest budget run (the sweep's current budget rule)
-    budgets = {}
-    for r in rows:
-        budgets[r["n"]] = max(budgets.get(r["n"], 0), r["budget_frames"])
+    budgets = {n: bitflip_budget(n) for n in sorted({*BITFLIP_NS, *(r["n"] for r in rows)})}
     rows = [r for r in rows if r["budget_frames"] == budgets[r["n"]]]
     path = bitflip_figure(rows, fig_dir / "bitflip.png")
     lines = [
@@ -677,11 +692,24 @@ def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
         "| n | budget | DQN success per seed | DQN+HER success per seed | DQN+HER frames to 0.9 |",
         "| ---: | ---: | --- | --- | --- |",
     ]
-    for n in sorted(budgets):
-        dqn, her = (_per_seed(rows, n, s, "success") for s in ("baseline", "h"))
+    for n in budgets:
+        dqn, her = (_per_seed(rows, n, s, "success") for s in BITFLIP_METHODS.values())
         frames = _per_seed(rows, n, "h", "frames_to_0.9")
         lines.append(f"| {n} | {budgets[n]:,} | {dqn} | {her} | {frames} |")
     lines += ["", f"![BitFlip-n]({path.parent.name}/{path.name})"]
+    done = {(r["n"], r["strategy"], r["seed"]) for r in rows}
+    missing = []
+    for n in BITFLIP_NS:
+        for name, strategy in BITFLIP_METHODS.items():
+            seeds = [s for s in BITFLIP_SEEDS if (n, strategy, s) not in done]
+            if seeds:
+                missing.append(f"{name} n={n} seeds {', '.join(map(str, seeds))}")
+    if missing:
+        lines += [
+            "",
+            f"Not run yet: {'; '.join(missing)}. `python benchmarks/bitflip.py` runs them "
+            "(and skips the runs above).",
+        ]
     return "\n".join(lines)
 
 

@@ -238,42 +238,48 @@ def test_report_file_lists_missing_and_shows_the_seed_paper(study):
     assert "17 of 18 runs finished" in text
 
 
-def test_bitflip_section_uses_each_ns_current_budget(tmp_path):
-    """Figure 1 from bitflip.py's JSON lines: per n the largest budget's runs, seed by seed."""
+def test_bitflip_section_shows_the_sweeps_budgets_and_lists_what_has_not_run(tmp_path):
+    """Figure 1 from bitflip.py's JSON lines: per n the runs at the sweep's budget (375k at
+    n = 50: 2,500 x 50 x 3), seed by seed; earlier budgets left out; the design's missing runs
+    listed with the command that runs them."""
     from chapter_trl.report import bitflip_section
 
+    def row(n, strategy, seed, budget, success, frames=None):
+        return {
+            "n": n,
+            "strategy": strategy,
+            "seed": seed,
+            "budget_frames": budget,
+            "success": success,
+            "frames_to_0.9": frames,
+        }
+
     rows = [
-        {
-            "n": 50,
-            "strategy": "h",
-            "seed": 0,
-            "budget_frames": 125_000,
-            "success": 0.2,
-            "frames_to_0.9": None,
-        },
+        row(50, "h", 0, 250_000, 0.2),  # an earlier budget rule's run
+        row(50, "h", 1, 375_000, 0.95, 170_000),
+        row(50, "h", 0, 375_000, 0.91, 180_000),
+        row(40, "baseline", 0, 100_000, 0.0),
         *(
-            {
-                "n": 50,
-                "strategy": "h",
-                "seed": s,
-                "budget_frames": 250_000,
-                "success": v,
-                "frames_to_0.9": f,
-            }
-            for s, v, f in [(1, 0.95, 170_000), (0, 0.91, 180_000)]
+            row(n, strategy, seed, 2500 * n, 0.0)
+            for n in (10, 20, 30)
+            for strategy in ("baseline", "h")
+            for seed in range(3)
         ),
-        {
-            "n": 40,
-            "strategy": "baseline",
-            "seed": 0,
-            "budget_frames": 100_000,
-            "success": 0.0,
-            "frames_to_0.9": None,
-        },
     ]
     jsonl = tmp_path / "bitflip.jsonl"
     jsonl.write_text("".join(json.dumps(r) + "\n" for r in rows))
     text = bitflip_section(jsonl, tmp_path)
-    assert "| 50 | 250,000 | not run | 0.91 / 0.95 | 180,000 / 170,000 |" in text
+    assert "| 50 | 375,000 | not run | 0.91 / 0.95 | 180,000 / 170,000 |" in text
     assert "| 40 | 100,000 | 0.00 | not run | not run |" in text
+    assert "| 64 | 2,235,000 | not run | not run | not run |" in text
+    assert "0.20" not in text
+    missing = text.split("Not run yet: ")[1].split(". `python benchmarks/bitflip.py`")[0]
+    assert missing.split("; ") == [
+        "DQN n=40 seeds 1, 2",
+        "DQN+HER n=40 seeds 0, 1, 2",
+        "DQN n=50 seeds 0, 1, 2",
+        "DQN+HER n=50 seeds 2",
+        "DQN n=64 seeds 0, 1, 2",
+        "DQN+HER n=64 seeds 0, 1, 2",
+    ]
     assert (tmp_path / "bitflip.png").exists()
