@@ -190,11 +190,14 @@ def test_sigterm_stops_the_study_after_its_runs_checkpoint(tmp_path, n_jobs):
         assert (run / "checkpoint.json").exists()
 
     if n_jobs == 2:  # (the one-process study resumes the same way; its run costs suite time)
-        second = _study(tmp_path, *longer, "hydra.launcher.n_jobs=2")
+        assert all(" seed 0: " in line for line in stopped)  # the sweep's first two jobs
+        second = _study(tmp_path, *longer, "hydra.launcher.n_jobs=2", "seed=0")
         out, _ = second.communicate(timeout=600)
         assert second.returncode == 0, out[-3000:]
         assert out.count("resumed at frame") == 2
-        assert len(_runs(tmp_path)) == 4
+        for run in _runs(tmp_path):
+            summary = json.loads((run / "summary.json").read_text())
+            assert summary["frames"] >= 4096 and not summary["stopped_early"]
 
 
 @pytest.mark.parametrize(
