@@ -164,9 +164,9 @@ _STOP = {"requested": False}
 
 def stop_on_signals() -> None:
     """SIGTERM and SIGINT mark this process as stopping and pass the signal on to its
-    multiprocessing children (joblib's workers, each then checkpointing its run); a second signal
-    ends the process at once. Installed by the study's launching process and by every job, so
-    it holds where jobs run in that process (``n_jobs=1``) and in workers between two runs."""
+    multiprocessing children (joblib's workers, each then checkpointing its run). Installed by
+    the study's launching process and by every job, so it holds where jobs run in that process
+    (``n_jobs=1``) and in workers between two runs."""
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, _on_stop_signal)
@@ -178,10 +178,9 @@ def stopping() -> bool:
 
 
 def _on_stop_signal(signum, frame) -> None:
-    if _STOP["requested"]:
-        signal.signal(signum, signal.SIG_DFL)
-        os.kill(os.getpid(), signum)
-        return
+    # Ctrl-C reaches a worker twice (from the terminal, to the whole process group, and passed
+    # on by the study), so a repeated signal changes nothing, as in the loop; SIGKILL is the
+    # hard stop.
     _STOP["requested"] = True
     for child in multiprocessing.active_children():
         os.kill(child.pid, signum)

@@ -159,21 +159,30 @@ def test_killed_study_run_again_finishes_without_redoing_finished_runs(tmp_path)
     assert (tmp_path / "study" / "study.yaml").exists()
 
 
-@pytest.mark.parametrize("n_jobs", [1, 2])
-def test_sigterm_stops_the_study_after_its_runs_checkpoint(tmp_path, n_jobs):
-    """SIGTERM to the study's process alone, once its runs are midway: each running run
-    checkpoints, no other job starts (in one process, hydra would otherwise go on to the next job;
-    with joblib's workers, the study passes the signal on), and the study exits 1. The same
-    command then resumes the stopped runs and finishes the study."""
+@pytest.mark.parametrize(
+    "n_jobs,to_group",
+    [(1, False), (2, False), (2, True)],
+    ids=["1-job-SIGTERM", "2-jobs-SIGTERM", "2-jobs-Ctrl-C"],
+)
+def test_a_stop_signal_ends_the_study_after_its_runs_checkpoint(tmp_path, n_jobs, to_group):
+    """SIGTERM to the study's process alone (or SIGINT to its process group, as Ctrl-C sends it),
+    once its runs are midway: each running run checkpoints, no other job starts (in one process,
+    hydra would otherwise go on to the next job; with joblib's workers, the study passes the
+    signal on, and a worker that gets it twice is not killed), and the study exits 1. The same
+    command then resumes the stopped runs and finishes them."""
     longer = ("study.run.total_frames=4096", "study.run.checkpoint.every_frames=512")
     first = _study(tmp_path, *longer, f"hydra.launcher.n_jobs={n_jobs}")
     deadline = time.monotonic() + 300
-    while not [r for r in _runs(tmp_path) if (r / "checkpoint.json").exists()]:
+    # every worker past its first start (a worker still importing when the signal comes dies of
+    # it, and joblib then fails the study: documented) and each run training
+    while len([r for r in _runs(tmp_path) if (r / "checkpoint.json").exists()]) < n_jobs:
         assert first.poll() is None, first.communicate()[0][-3000:]
-        assert time.monotonic() < deadline, "no run reached its first checkpoint"
+        assert time.monotonic() < deadline, "the runs did not reach their first checkpoint"
         time.sleep(0.1)
-    time.sleep(1.0)  # past its setup: the signal finds it training
-    first.send_signal(signal.SIGTERM)
+    if to_group:
+        os.killpg(first.pid, signal.SIGINT)
+    else:
+        first.send_signal(signal.SIGTERM)
     out, _ = first.communicate(timeout=120)
     assert first.returncode == 1, out[-3000:]
     assert "the study was stopped by a signal" in out
@@ -189,7 +198,7 @@ def test_sigterm_stops_the_study_after_its_runs_checkpoint(tmp_path, n_jobs):
         assert summary["stopped_early"] and summary["frames"] < 4096
         assert (run / "checkpoint.json").exists()
 
-    if n_jobs == 2:  # (the one-process study resumes the same way; its run costs suite time)
+    if n_jobs == 2 and not to_group:  # (the others resume the same way; this costs suite time)
         assert all(" seed 0: " in line for line in stopped)  # the sweep's first two jobs
         second = _study(tmp_path, *longer, "hydra.launcher.n_jobs=2", "seed=0")
         out, _ = second.communicate(timeout=600)
