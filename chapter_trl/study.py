@@ -127,7 +127,6 @@ def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
     job = f"{cell} {strategy} seed {seed}"
     if strategy not in c.strategies or seed >= c.seeds:
         return f"{job}: not in the study (strategies {', '.join(c.strategies)}; {c.seeds} seeds)"
-    stop_on_signals()
     if stopping():
         return f"{job}: not started, the study is stopping (a stop signal)"
     write_design(study)
@@ -165,8 +164,9 @@ _STOP = {"requested": False}
 def stop_on_signals() -> None:
     """SIGTERM and SIGINT mark this process as stopping and pass the signal on to its
     multiprocessing children (joblib's workers, each then checkpointing its run). Installed by
-    the study's launching process and by every job, so it holds where jobs run in that process
-    (``n_jobs=1``) and in workers between two runs."""
+    the study app (``recipes/study.py``) in its launching process and in every job, so it holds
+    where jobs run in that process (``n_jobs=1``) and in workers between two runs; ``run_job``
+    itself leaves a caller's signal handlers alone."""
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, _on_stop_signal)

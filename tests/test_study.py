@@ -286,8 +286,11 @@ def test_a_run_held_by_another_process_is_skipped(tmp_path):
     )
     assert holder.stdout.readline().strip() == "locked"
     try:
+        handlers = [signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)]
         assert "running in another process, skipped" in run_job(cfg.study, "CartPole-v1", "c", 0)
         assert not run_dir.exists()
+        # the study app installs its stop handlers; run_job leaves its caller's (pytest's) alone
+        assert [signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)] == handlers
     finally:
         holder.kill()
         holder.wait()

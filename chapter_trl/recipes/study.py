@@ -26,6 +26,7 @@ def main():
 
 @hydra.main(config_path="../conf", config_name="study", version_base="1.3")
 def sweep(cfg):
+    stop_on_signals()  # in this job's process: a joblib worker, or the launching process itself
     try:
         line = run_job(cfg.study, cfg.cell, cfg.strategy, cfg.seed)
     except Exception as err:
