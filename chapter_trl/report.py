@@ -321,6 +321,13 @@ def convergence_table(design: Design, runs, unit: str, seed_table=None) -> str:
     return "\n".join(lines)
 
 
+def _thousands(x: float, _pos=None) -> str:
+    """Tick label for env steps: 20000 -> "20k", 1500000 -> "1.5M"."""
+    if abs(x) >= 1e6:
+        return f"{x / 1e6:g}M"
+    return f"{x / 1000:g}k" if x else "0"
+
+
 def _curve(run: Run, grid: np.ndarray) -> np.ndarray:
     """The last eval so far at each grid point (NaN before the first eval)."""
     idx = np.searchsorted(run.eval_frames, grid, side="right") - 1
@@ -376,6 +383,8 @@ def plot_curves(design: Design, runs, fig_dir: Path) -> list[tuple[str, Path]]:
         overlay.legend(fontsize=7, loc="best")
         for ax in axes.flat[n:]:
             ax.axis("off")
+        for ax in axes.flat:  # 100000 next to 80000 runs together in a 3-inch panel
+            ax.xaxis.set_major_formatter(_thousands)
         for ax in axes[-1]:
             ax.set_xlabel("env steps", fontsize=8)
         for ax in axes[:, 0]:

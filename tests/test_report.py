@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 
 from chapter_trl.report import (
     MARK,
+    _thousands,
     cell_stats,
     load_design,
     load_runs,
@@ -236,6 +237,17 @@ def test_report_file_lists_missing_and_shows_the_seed_paper(study):
     assert "| `p` |" not in text  # no cell runs it: no row
     assert (study / "figures" / "curves_A.png").exists()
     assert "17 of 18 runs finished" in text
+
+
+def test_step_ticks_read_in_thousands():
+    # a 3-inch panel of a 100k budget: "80000" and "100000" ran together
+    assert [_thousands(x) for x in (0, 2500, 20000, 100000, 1_500_000)] == [
+        "0",
+        "2.5k",
+        "20k",
+        "100k",
+        "1.5M",
+    ]
 
 
 def test_bitflip_section_shows_the_sweeps_budgets_and_lists_what_has_not_run(tmp_path):
