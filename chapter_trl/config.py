@@ -95,13 +95,24 @@ def tuned_overrides(name: str, cfg: DictConfig) -> list[str]:
 
 # keys added after runs were made, at the value that behaves as before the key existed; with null
 # and [] they count as unset, so a run made before the key keeps its study name and can resume
-NEUTRAL_DEFAULTS = {"replay.prioritization": "proportional"}
+NEUTRAL_DEFAULTS = {"replay.prioritization": "proportional", "replay.weight_norm": "buffer"}
+# keys added later that change only strategies with this letter: unset for the others, so a
+# run without PER keeps its name whatever PER's weights are normalised by
+ONLY_WITH_LETTER = {"replay.weight_norm": "p"}
 
 
-def is_unset(key: str, value) -> bool:
-    """Whether ``key=value`` says nothing a config without the key would not (null, [], or the
-    ``NEUTRAL_DEFAULTS`` value of a key added later)."""
-    return value is None or value == [] or NEUTRAL_DEFAULTS.get(key, object()) == value
+def is_unset(key: str, value, config: dict | None = None) -> bool:
+    """Whether ``key=value`` says nothing a config without the key would not: null, [], the
+    ``NEUTRAL_DEFAULTS`` value of a key added later, or (given the flat ``config``) a key of
+    ``ONLY_WITH_LETTER`` under a strategy without its letter."""
+    if value is None or value == [] or NEUTRAL_DEFAULTS.get(key, object()) == value:
+        return True
+    letter = ONLY_WITH_LETTER.get(key)
+    if letter is None or config is None:
+        return False
+    from chapter_trl.replay import parse_strategy
+
+    return letter not in parse_strategy(config.get("replay.strategy", "baseline"))
 
 
 def flatten(tree: dict, prefix: str = "") -> dict:

@@ -25,7 +25,9 @@ from chapter_trl.collector import NOT_STORED, EnvCollector
 from chapter_trl.config import build_component, to_yaml, validate
 from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.evaluation import Convergence, Evaluator
+from chapter_trl.machine import cpu_info
 from chapter_trl.replay import (
+    batch_metrics,
     buffer_state_dict,
     end_episodes,
     load_buffer_state_dict,
@@ -59,6 +61,7 @@ def build_replay_buffer(cfg: DictConfig, task):
         beta_steps=r.beta_steps or expected_updates(cfg),
         eps=r.eps,
         prioritization=r.prioritization,
+        weight_norm=r.weight_norm,
         n_latest=r.n_latest * cfg.collector.n_envs,  # the newest of each env
         her_strategy=r.her_strategy,
         her_k=r.her_k,
@@ -193,7 +196,8 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
                 fps = p.frames / (time.perf_counter() - start)
                 log.log(
                     {"train/loss": loss, "train/buffer_size": len(rb), "train/fps": fps}
-                    | {f"train/{k}": v for k, v in agent.metrics().items()},
+                    | {f"train/{k}": v for k, v in agent.metrics().items()}
+                    | {f"train/{k}": v for k, v in batch_metrics(batch).items()},
                     p.frames,
                 )
 
@@ -248,6 +252,7 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
         "updates": agent.n_updates,
         "wall_time_s": time.perf_counter() - start,
         "run_dir": str(run_dir),
+        "cpu": cpu_info(),  # the same seed gives another trajectory on another CPU kind
     }
     log.write_summary(summary)
     log.plot(f"{cfg.task} {cfg.replay.strategy} seed {cfg.seed}", task.threshold)

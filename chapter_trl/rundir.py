@@ -54,7 +54,7 @@ def _refuse_changed_config(cfg: DictConfig, path: Path) -> None:
         for key in sorted(set(saved) | set(now))
         if saved.get(key) != now.get(key)
         and not key.startswith(RESUME_FREE_KEYS)
-        and not (key not in saved and is_unset(key, now[key]))  # a key added since, unset
+        and not (key not in saved and is_unset(key, now[key], now))  # a key added since, unset
     ]
     if changed:
         raise ConfigError(

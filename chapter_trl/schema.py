@@ -37,6 +37,7 @@ class Replay:
     beta_steps: int | None = MISSING
     eps: float = MISSING
     prioritization: str = MISSING
+    weight_norm: str = MISSING
     n_latest: int = MISSING
     her_strategy: str = MISSING
     her_k: int = MISSING

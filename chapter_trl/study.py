@@ -90,7 +90,9 @@ def config_hash(cfg: DictConfig) -> str:
     so its place in a study, as it was. A key added with any other default renames every run,
     unless ``config.NEUTRAL_DEFAULTS`` lists it with that default. Numbers are hashed as floats."""
     flat = flatten(OmegaConf.to_container(cfg, resolve=True))
-    kept = {k: v for k, v in flat.items() if not is_unset(k, v) and not k.startswith(HASH_FREE)}
+    kept = {
+        k: v for k, v in flat.items() if not is_unset(k, v, flat) and not k.startswith(HASH_FREE)
+    }
     text = json.dumps({k: _canonical(v) for k, v in kept.items()}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 

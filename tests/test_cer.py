@@ -21,8 +21,8 @@ def test_newest_transition_in_every_batch_across_wraparound(strategy):
         assert batch.shape == (8,)
         assert batch["x"][-1].item() == step  # the newest, by content
         assert batch["index"][-1].item() == step % 10
-        if strategy == "cp":
-            assert batch["priority_weight"][-1].item() == 1.0
+        if strategy == "cp":  # no priority updates: every priority equal, every weight too
+            assert batch["priority_weight"].tolist() == [1.0] * 8
 
 
 def test_four_envs_force_the_newest_of_each():

@@ -102,13 +102,15 @@ def test_beta_anneals_to_its_final_value():
     assert betas[10] == betas[11] == 1.0
 
 
-def test_cer_forces_the_newest_with_weight_one():
+def test_cer_forces_the_newest_with_the_weights_of_their_ranks():
     torch.manual_seed(2)
-    rb = _filled(32, strategy="cp", capacity=64, n_latest=2)
+    rb = _filled(32, strategy="cp", capacity=64, n_latest=2, weight_norm="buffer")
     assert isinstance(_sampler(rb), RankPrioritizedSampler)
     batch = rb.sample()
     assert batch["index"][-2:].tolist() == [30, 31]
-    assert batch["priority_weight"][-2:].tolist() == [1.0, 1.0]
+    # written last, ranked first: 31 is rank 1, 30 rank 2; w = (rank / n)^(alpha beta)
+    expected = torch.tensor([(2 / 32) ** (0.6 * 0.4), (1 / 32) ** (0.6 * 0.4)])
+    torch.testing.assert_close(batch["priority_weight"][-2:], expected)
 
 
 @pytest.mark.parametrize("strategy", ["p", "cp", "ph", "chp"])

@@ -29,6 +29,7 @@ replay:
   beta_steps: null      # null: anneal over all updates of the run
   eps: 1.0e-6
   prioritization: proportional  # PER's variant: proportional (|delta|^alpha) or rank (rank^-alpha)
+  weight_norm: batch    # PER's importance weights over their max in the sampled batch, or in the whole buffer (TorchRL's)
   n_latest: 1           # CER: newest transitions of each env forced into every batch
   her_strategy: future  # HER: future, final, episode, random
   her_k: 4              # relabel fraction k/(k+1)

@@ -15,6 +15,7 @@ from torchrl.data.replay_buffers import Sampler
 from torchrl.envs.transforms import Transform
 
 from chapter_trl.replay.samplers import (
+    WEIGHT_NORMS,
     AnnealedPrioritizedSampler,
     BetaSchedule,
     CombinedSampler,
@@ -62,6 +63,7 @@ def make_replay_buffer(
     beta_steps: int | None = None,
     eps: float = 1e-6,
     prioritization: str = "proportional",
+    weight_norm: str = "batch",
     n_latest: int = 1,
     her_strategy: str = "future",
     her_k: float = 4,
@@ -82,6 +84,8 @@ def make_replay_buffer(
     find episodes, and CER with ``n_latest=n_envs`` then forces the newest step of each env.
 
     ``prioritization``: PER's ``proportional`` (TorchRL's sum tree) or ``rank`` variant.
+    ``weight_norm``: PER's importance weights normalised by their largest in the sampled ``batch``
+    (Dopamine) or in the whole ``buffer`` (TorchRL); see ``samplers.normalise_weights``.
     ``sampler``: a TorchRL ``Sampler`` in place of the strategy's base sampler (uniform); CER
     still wraps it, and ``update_priority`` reaches it. Refused with a ``p`` strategy, whose base
     sampler is PER's. ``transforms``: TorchRL ``Transform``s applied in order to every sampled
@@ -124,12 +128,19 @@ def make_replay_buffer(
             prioritization,
             f"one of {', '.join(PRIORITIZATIONS)}",
         )
+        _check(
+            weight_norm in WEIGHT_NORMS,
+            "replay.weight_norm",
+            weight_norm,
+            f"one of {', '.join(WEIGHT_NORMS)}",
+        )
         per = (
             AnnealedPrioritizedSampler
             if prioritization == "proportional"
             else RankPrioritizedSampler
         )
-        sampler = per(capacity, alpha, BetaSchedule(beta, beta_final, beta_steps), eps=eps)
+        schedule = BetaSchedule(beta, beta_final, beta_steps)
+        sampler = per(capacity, alpha, schedule, eps=eps, weight_norm=weight_norm)
     elif sampler is None:
         sampler = UniformSampler()
     if "c" in letters:
@@ -172,6 +183,16 @@ def make_replay_buffer(
     for transform in transforms:  # a sample-time HER buffer runs them after its relabelling
         rb.append_transform(transform)
     return rb
+
+
+def batch_metrics(batch) -> dict[str, float]:
+    """What a sampled batch says about the replay: under PER the mean and smallest importance
+    weight (``is_weight_mean``, ``is_weight_min``), so a collapse of the weights (the update
+    shrunk 100-1000x) shows in every P run's logs; nothing for the other strategies."""
+    weight = batch.get("priority_weight", None)
+    if weight is None:
+        return {}
+    return {"is_weight_mean": float(weight.mean()), "is_weight_min": float(weight.min())}
 
 
 def end_episodes(rb: TensorDictReplayBuffer, envs) -> None:

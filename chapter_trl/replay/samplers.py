@@ -42,23 +42,75 @@ class BetaSchedule:
         return self.start + min(1.0, n_samples / self.steps) * (self.final - self.start)
 
 
+WEIGHT_NORMS = ("batch", "buffer")
+_NO_INDEX = torch.zeros(0, dtype=torch.long)
+
+
+def normalise_weights(weights: torch.Tensor, weight_norm: str) -> torch.Tensor:
+    """PER's importance weights w_i = (N P(i))^-beta, given up to a constant factor that is the
+    same for every index, normalised by ``weight_norm``:
+
+    - ``batch``: by the largest weight of the sampled batch (Google's Dopamine), so the batch's
+      largest weight is 1 and the update keeps its scale however spread the priorities are;
+    - ``buffer``: by the largest weight in the whole buffer, that of its lowest-priority
+      transition (TorchRL's and OpenAI Baselines' reading of the paper's "1 / max_i w_i"), which
+      the caller has already applied: with many transitions near zero TD error every sampled
+      weight is tiny (~1e-3 for |delta| ~ 0.1 once beta is near 1), a learning-rate collapse.
+    """
+    if weight_norm == "batch" and weights.numel():
+        return weights / weights.max()
+    return weights
+
+
+def _check_weight_norm(weight_norm: str) -> None:
+    if weight_norm not in WEIGHT_NORMS:
+        raise ValueError(
+            f"replay.weight_norm={weight_norm!r} is not allowed; it must be one of "
+            f"{', '.join(WEIGHT_NORMS)}"
+        )
+
+
 class AnnealedPrioritizedSampler(PrioritizedSampler):
-    """TorchRL's PrioritizedSampler with beta following a ``BetaSchedule``.
+    """TorchRL's PrioritizedSampler with beta following a ``BetaSchedule`` and the importance
+    weights normalised by ``weight_norm`` (``normalise_weights``).
 
     Priorities are stored as (p + eps)^alpha; pass p = |TD error| to ``update_priority``.
-    Importance weights are TorchRL's: (N P(i))^-beta / max_j (N P(j))^-beta, j over the buffer.
+    Importance weights: TorchRL's (N P(i))^-beta / max_j (N P(j))^-beta, j over the buffer
+    (``weight_norm="buffer"``), or over the sampled batch (``"batch"``).
+    ``sample_with(storage, n, forced)`` draws n indices and appends ``forced`` ones (CER's newest)
+    with the weights of their own priorities, as if drawn, under the same beta and norm.
     """
 
-    def __init__(self, max_capacity: int, alpha: float, schedule: BetaSchedule, eps: float = 1e-6):
+    def __init__(
+        self,
+        max_capacity: int,
+        alpha: float,
+        schedule: BetaSchedule,
+        eps: float = 1e-6,
+        weight_norm: str = "batch",
+    ):
+        _check_weight_norm(weight_norm)
         super().__init__(max_capacity, alpha, schedule.start, eps=eps)
         self.schedule = schedule
+        self.weight_norm = weight_norm
         self._n_samples = 0
 
     def sample(self, storage: Storage, batch_size: int):
-        out = super().sample(storage, batch_size)
+        return self.sample_with(storage, batch_size, _NO_INDEX)
+
+    def sample_with(self, storage: Storage, n_draw: int, forced: torch.Tensor):
+        """``n_draw`` indices drawn by priority, then ``forced``; weights for all of them."""
+        if n_draw > 0:
+            index, info = super().sample(storage, n_draw)
+            index, weight = index.reshape(-1), info["priority_weight"].reshape(-1)
+        else:
+            index, weight = _NO_INDEX, torch.zeros(0)
+        if forced.numel():
+            weight = torch.cat([weight, buffer_normalised_weights(self, storage, forced)])
+            index = torch.cat([index, forced])
         self._n_samples += 1
         self._beta = self.schedule.at(self._n_samples)
-        return out
+        return index, {"priority_weight": normalise_weights(weight, self.weight_norm)}
 
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "_n_samples": self._n_samples}
@@ -77,6 +129,17 @@ class AnnealedPrioritizedSampler(PrioritizedSampler):
         self._n_samples = json.loads((Path(path) / "annealing.json").read_text())["n_samples"]
 
 
+def buffer_normalised_weights(
+    sampler: PrioritizedSampler, storage: Storage, index: torch.Tensor
+) -> torch.Tensor:
+    """The weights a TorchRL ``PrioritizedSampler`` gives ``index`` when it draws them (its
+    formula: (p_i / p_min)^-beta, p the stored (|delta| + eps)^alpha, p_min the buffer's), at its
+    current beta: for indices put in a batch without being drawn (CER's newest)."""
+    p_min = sampler._min_tree.query(0, len(storage))
+    p = torch.as_tensor(sampler._sum_tree[index]).reshape(-1)
+    return torch.pow(p / p_min, -sampler._beta)
+
+
 class CombinedSampler(Sampler):
     """Combined experience replay (Zhang & Sutton, 2017): every batch holds the newest transitions.
 
@@ -84,9 +147,12 @@ class CombinedSampler(Sampler):
     ``n_latest`` most recently written indices. With several envs, write time-major so that the
     last ``n_envs`` indices are the newest transition of each env, and set ``n_latest = n_envs``.
 
-    Under PER the forced transitions get importance weight 1.0: they are not drawn from the
-    priority distribution, so there is no sampling bias to correct. Priority updates (and the
-    writer's max-priority marks for new items) go to ``base`` for every index, forced ones included.
+    Under PER each forced transition gets the importance weight of its own priority, as if it
+    had been drawn, under the base sampler's beta and normalisation (``sample_with``): a constant
+    1.0 beside the drawn ones' weights would make the newest transition most of the loss when
+    those are small (the one forced item was ~99% of CartPole's weighted loss under buffer norm).
+    Priority updates (and the writer's max-priority marks for new items) go to ``base`` for every
+    index, forced ones included.
 
     TorchRL's ``TensorDictReplayBuffer.update_tensordict_priority`` checks
     ``isinstance(sampler, PrioritizedSampler)`` and silently does nothing for a wrapper; use
@@ -99,17 +165,28 @@ class CombinedSampler(Sampler):
         self.base = base
         self.n_latest = n_latest
         self._latest = torch.zeros(0, dtype=torch.long)
-        self._ones = torch.ones(n_latest)  # importance weight of the forced items
 
     # --- what CER adds -------------------------------------------------------------------------
     def sample(self, storage: Storage, batch_size: int):
         forced = self._latest[-self.n_latest :]
-        index, info = self.base.sample(storage, batch_size - forced.numel())
-        index = torch.cat([index.reshape(-1), forced])
+        n_draw = batch_size - forced.numel()
+        if hasattr(self.base, "sample_with"):  # our PER samplers: one beta, one norm for all
+            return self.base.sample_with(storage, n_draw, forced)
+        index, info = self.base.sample(storage, n_draw) if n_draw > 0 else (_NO_INDEX, {})
         weight = info.get("priority_weight")
         if weight is not None:
-            info["priority_weight"] = torch.cat([weight, self._ones[: forced.numel()]])
-        return index, info
+            if not isinstance(self.base, PrioritizedSampler):
+                raise TypeError(
+                    f"CombinedSampler cannot weight its forced transitions under {self.base!r}: "
+                    "it returns importance weights but is not a PrioritizedSampler"
+                )
+            forced_weight = buffer_normalised_weights(self.base, storage, forced)
+            info["priority_weight"] = torch.cat([weight.reshape(-1), forced_weight])
+        return torch.cat([index.reshape(-1), forced]), info
+
+    @property
+    def ran_out(self) -> bool:  # a without-replacement base ends ``for batch in rb``
+        return getattr(self.base, "ran_out", False)
 
     def extend(self, index: torch.Tensor) -> None:
         self.base.extend(index)
@@ -186,9 +263,11 @@ class RankPrioritizedSampler(Sampler):
     keeps its old entry too until the sort, which also runs once such duplicates pass 1% of n.
     Writes and draws are O(batch); the sort, O(n log n), is amortised over ``sort_every`` updates.
 
-    Importance weights, normalised by the largest in the buffer (that of rank n):
-    w_i = (n P(i))^-beta / max_j (n P(j))^-beta = (rank_i / n)^(alpha beta), beta following a
-    ``BetaSchedule``. Draws use torch's global RNG, so a seeded run repeats.
+    Importance weights w_i = (n P(i))^-beta, beta following a ``BetaSchedule``, normalised by
+    ``weight_norm`` (``normalise_weights``): by the largest in the buffer (that of rank n),
+    w_i = (rank_i / n)^(alpha beta); or by the largest in the sampled batch. Forced indices
+    (``sample_with``, CER's newest) get the weight of their current rank. Draws use torch's global
+    RNG, so a seeded run repeats.
     """
 
     def __init__(
@@ -198,8 +277,11 @@ class RankPrioritizedSampler(Sampler):
         schedule: BetaSchedule,
         eps: float = 1e-6,
         sort_every: int = 1000,
+        weight_norm: str = "batch",
     ):
+        _check_weight_norm(weight_norm)
         super().__init__()
+        self.weight_norm = weight_norm
         self._capacity, self._alpha, self.schedule = max_capacity, alpha, schedule
         self._beta = schedule.start
         self._eps, self.sort_every = eps, sort_every
@@ -215,6 +297,7 @@ class RankPrioritizedSampler(Sampler):
         self._entries = np.zeros(size, dtype=np.int64)  # slots, lowest rank first, top last
         self._n = 0  # entries in use (stored transitions + duplicates)
         self._present = np.zeros(self._capacity, dtype=bool)
+        self._position = np.zeros(self._capacity, dtype=np.int64)  # a slot's newest entry
         self._duplicates = 0
         self._n_samples = 0
         self._since_sort = 0
@@ -233,6 +316,7 @@ class RankPrioritizedSampler(Sampler):
         if self._n + new.size > len(self._entries):
             self.sort()
         self._entries[self._n : self._n + new.size] = new
+        self._position[new] = np.arange(self._n, self._n + new.size)
         self._n += new.size
         if self._duplicates > max(16, self._n // 100):
             self.sort()
@@ -242,16 +326,24 @@ class RankPrioritizedSampler(Sampler):
 
     # --- sampling ------------------------------------------------------------------------------
     def sample(self, storage: Storage, batch_size: int):
+        return self.sample_with(storage, batch_size, _NO_INDEX)
+
+    def sample_with(self, storage: Storage, n_draw: int, forced: torch.Tensor):
+        """``n_draw`` indices drawn by rank, then ``forced``; weights for all of them."""
         n = self._n
         if n == 0:
             raise RuntimeError("RankPrioritizedSampler: sampling from an empty buffer")
-        u = torch.rand(batch_size, dtype=torch.float64).numpy() * self._cum[n - 1]
+        u = torch.rand(max(n_draw, 0), dtype=torch.float64).numpy() * self._cum[n - 1]
         ranks = np.minimum(np.searchsorted(self._cum[:n], u, side="right"), n - 1)  # 0-based
         index = torch.from_numpy(self._entries[n - 1 - ranks])
-        weights = ((ranks + 1) / n) ** (self._alpha * self._beta)
+        if forced.numel():
+            forced_ranks = n - 1 - self._position[forced.numpy()]
+            ranks = np.concatenate([ranks, forced_ranks])
+            index = torch.cat([index, forced])
+        weights = torch.from_numpy(((ranks + 1) / n) ** (self._alpha * self._beta)).float()
         self._n_samples += 1
         self._beta = self.schedule.at(self._n_samples)
-        return index, {"priority_weight": torch.from_numpy(weights).float()}
+        return index, {"priority_weight": normalise_weights(weights, self.weight_norm)}
 
     def update_priority(self, index, priority, *, storage=None) -> None:
         index = torch.as_tensor(index).reshape(-1).numpy()
@@ -270,6 +362,7 @@ class RankPrioritizedSampler(Sampler):
         unique = ranking[np.sort(first)]
         ranked = unique[np.argsort(-self._priority[unique], kind="stable")]
         self._entries[: ranked.size] = ranked[::-1]
+        self._position[ranked[::-1]] = np.arange(ranked.size)
         self._n, self._duplicates, self._since_sort = ranked.size, 0, 0
 
     # --- state ---------------------------------------------------------------------------------
@@ -292,6 +385,7 @@ class RankPrioritizedSampler(Sampler):
         self._entries[: self._n] = entries
         self._present[:] = False
         self._present[entries] = True
+        self._position[entries] = np.arange(entries.size)  # the later entry of a slot wins
         self._duplicates = state_dict["duplicates"]
         self._n_samples = state_dict["n_samples"]
         self._since_sort = state_dict["since_sort"]
@@ -307,5 +401,5 @@ class RankPrioritizedSampler(Sampler):
     def __repr__(self) -> str:
         return (
             f"RankPrioritizedSampler(capacity={self._capacity}, alpha={self._alpha}, "
-            f"beta={self._beta}, sort_every={self.sort_every})"
+            f"beta={self._beta}, sort_every={self.sort_every}, weight_norm={self.weight_norm})"
         )

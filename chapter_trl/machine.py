@@ -1,0 +1,36 @@
+"""What machine a run ran on: the same seed gives another trajectory on another CPU kind (float
+rounding differs between BLAS paths), and ``loss.matmul_precision=auto`` picks bfloat16 only
+where the CPU has AMX, so every run records its CPU."""
+
+from __future__ import annotations
+
+import functools
+import platform
+from pathlib import Path
+
+# the instruction sets that change which matmul kernels run
+ISA_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")
+
+
+@functools.cache
+def cpu_info() -> dict:
+    """{"model": the CPU's name, "isa": the ``ISA_FLAGS`` it has, "torch_capability": the vector
+    ISA torch's kernels dispatch to}."""
+    import torch
+
+    model, flags = platform.processor() or platform.machine(), set()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        for line in cpuinfo.read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name":
+                model = value.strip()
+            elif key.strip() == "flags":
+                flags = set(value.split())
+            if model and flags:
+                break
+    return {
+        "model": model,
+        "isa": [f for f in ISA_FLAGS if f in flags],
+        "torch_capability": torch.backends.cpu.get_cpu_capability(),
+    }
