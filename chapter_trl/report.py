@@ -5,10 +5,11 @@ and each run folder's ``config.yaml``, ``summary.json`` and logged scalars. Noth
 a study still under way reports what has finished and lists the rest as missing.
 
 Statistics (seeds are few, so each figure says how it was made):
-- steps and episodes to convergence: median over seeds with a 95% percentile-bootstrap CI. With up
-  to ``EXACT_MAX_SEEDS`` seeds the bootstrap distribution is computed exactly (every multiset of
-  resampled seeds with its multinomial weight), so the CI has no Monte-Carlo noise. A run that
-  did not converge counts at its budget (frames, or the episodes it ran) and the cell is marked.
+- steps and episodes to convergence: median over seeds with the order-statistic interval for the
+  median and its exact coverage from the binomial (``median_interval``): the narrowest such
+  interval that reaches 95%, or, with 5 seeds or fewer, [min, max] at its own level (93.8% for 5
+  seeds, 87.5% for 4). A run that did not converge counts at its budget (frames, or the episodes
+  it ran) and the cell is marked.
 - normalised score of a run: the area under its eval curve over the budget (the last eval so far
   at each of 201 points from 0 to the budget, the random policy's score before the first eval),
   scaled so that 0 is the random policy and 1 the task's threshold. It rewards learning fast and
@@ -25,11 +26,9 @@ from __future__ import annotations
 
 import argparse
 import csv
-import itertools
 import json
 import math
 import warnings
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +39,6 @@ from chapter_trl.replay import STRATEGIES, parse_strategy
 from chapter_trl.runlog import atomic_write_text
 
 CI_LEVEL = 0.95
-EXACT_MAX_SEEDS = 8
 BOOTSTRAP_REPS = 2000
 MARK = "†"  # the cell holds a run that did not converge, counted at its budget
 SEED_TABLE = Path(__file__).with_name("reference") / "seed_table1.csv"
@@ -50,7 +48,12 @@ SEED_COLUMNS = {
     "MountainCar-v0-goal": "MountainCar-v0",
     "LunarLander-v3-goal": "LunarLander-v2",
 }
-UNITS = {"steps": "env steps to convergence", "episodes": "episodes to convergence"}
+UNITS = {
+    "steps": "env steps to convergence",
+    "episodes": "episodes to convergence",
+    "stable": "env steps to stable convergence",
+}
+FINAL_FRACTION = 0.1  # the final score: the mean of the last 10% of a run's evals
 
 
 @dataclass
@@ -69,13 +72,32 @@ class Run:
     random_returns: list[float]
 
     def to_convergence(self, unit: str) -> tuple[float, bool]:
-        """(steps or episodes to convergence, censored?): at the budget when it never converged."""
+        """(steps or episodes to convergence, censored?): at the budget when it never converged.
+        ``stable``: env steps of the first eval from which every later eval of the run is at the
+        threshold or above (the seed paper's first crossing, ``steps``, counts a lucky eval)."""
         s = self.summary
+        if unit == "stable":
+            step = self.stable_step()
+            return (float(self.budget), True) if step is None else (float(step), False)
         if s["converged"]:
             return float(
                 s["steps_to_convergence" if unit == "steps" else "episodes_to_convergence"]
             ), False
         return float(self.budget if unit == "steps" else s["episodes"]), True
+
+    def stable_step(self) -> float | None:
+        """Env steps at the first eval after which the eval score never falls below the
+        threshold again (None when the last eval is below it)."""
+        below = np.flatnonzero(self.eval_scores < self.summary["threshold"])
+        first = 0 if not len(below) else below[-1] + 1
+        return None if first >= len(self.eval_scores) else float(self.eval_frames[first])
+
+    def final_score(self) -> float:
+        """The mean of the last ``FINAL_FRACTION`` of the evals (at least one); NaN without."""
+        if not len(self.eval_scores):
+            return float("nan")
+        k = max(1, math.ceil(FINAL_FRACTION * len(self.eval_scores)))
+        return float(np.mean(self.eval_scores[-k:]))
 
 
 @dataclass
@@ -94,6 +116,7 @@ class CellStat:
     hi: float
     converged: int
     n: int
+    coverage: float  # of [lo, hi] for the median, exact (``median_interval``)
 
     @property
     def censored(self) -> bool:
@@ -188,38 +211,23 @@ def load_runs(study_dir: Path, design: Design) -> tuple[dict[tuple[str, str, int
 # ---------------------------------------------------------------------------- statistics
 
 
-def bootstrap_medians(values) -> tuple[np.ndarray, np.ndarray]:
-    """The bootstrap distribution of the median of ``values``: (medians, probabilities).
-
-    Exact for up to ``EXACT_MAX_SEEDS`` values: every multiset of n draws with replacement,
-    weighted by its multinomial probability. Beyond that, 20,000 resamples (seeded)."""
-    x = np.asarray(values, dtype=float)
+def median_interval(values, level: float = CI_LEVEL) -> tuple[float, float, float, float]:
+    """(median, lower, upper, coverage): the distribution-free interval for the median of the
+    population the seeds come from, [x(k), x(n+1-k)] of the sorted values, and its exact coverage
+    P(k <= B <= n-k) = 1 - 2 P(B < k), B ~ Binomial(n, 1/2) (for a continuous distribution; with
+    ties, as on an eval grid, at least that). k is the largest with coverage >= ``level``; where
+    even [min, max] (k = 1) falls short of it, as for n <= 5 at 95% (n = 4: 87.5%, n = 5: 93.8%),
+    that interval is returned with its own, lower, coverage: never a level it does not reach."""
+    x = np.sort(np.asarray(values, dtype=float))
     n = len(x)
-    if n <= EXACT_MAX_SEEDS:
-        medians, weights = [], []
-        log_total = n * math.log(n)
-        for combo in itertools.combinations_with_replacement(range(n), n):
-            counts = Counter(combo).values()
-            log_w = math.lgamma(n + 1) - sum(math.lgamma(c + 1) for c in counts) - log_total
-            medians.append(np.median(x[list(combo)]))
-            weights.append(math.exp(log_w))
-        return np.array(medians), np.array(weights)
-    rng = np.random.default_rng(0)
-    draws = np.median(x[rng.integers(0, n, size=(20_000, n))], axis=1)
-    return draws, np.full(len(draws), 1 / len(draws))
 
+    def coverage(k: int) -> float:
+        return 1 - 2 * sum(math.comb(n, j) for j in range(k)) / 2**n
 
-def median_ci(values, level: float = CI_LEVEL) -> tuple[float, float, float]:
-    """(median, lower, upper): the percentile-bootstrap CI, ends at the (1-level)/2 and
-    (1+level)/2 quantiles (the smallest value whose cumulative probability reaches each)."""
-    medians, probs = bootstrap_medians(values)
-    order = np.argsort(medians, kind="stable")
-    sorted_medians, cdf = medians[order], np.cumsum(probs[order])
-
-    def quantile(q: float) -> float:
-        return float(sorted_medians[min(np.searchsorted(cdf, q - 1e-12), len(cdf) - 1)])
-
-    return float(np.median(values)), quantile((1 - level) / 2), quantile((1 + level) / 2)
+    k = 1
+    while k + 1 <= (n + 1) // 2 and coverage(k + 1) >= level:
+        k += 1
+    return float(np.median(x)), float(x[k - 1]), float(x[n - k]), coverage(k)
 
 
 def cell_stats(design: Design, runs, unit: str) -> dict[str, dict[str, CellStat | None]]:
@@ -236,9 +244,9 @@ def cell_stats(design: Design, runs, unit: str) -> dict[str, dict[str, CellStat 
                 row[cell] = None
                 continue
             values = [r.to_convergence(unit) for r in found]
-            median, lo, hi = median_ci([v for v, _ in values])
+            median, lo, hi, coverage = median_interval([v for v, _ in values])
             converged = sum(not censored for _, censored in values)
-            row[cell] = CellStat(median, lo, hi, converged, len(found))
+            row[cell] = CellStat(median, lo, hi, converged, len(found), coverage)
         table[strategy] = row
     return table
 
@@ -271,6 +279,17 @@ def normalised_scores(design: Design, runs) -> tuple[dict, dict[str, float | Non
     return scores, randoms
 
 
+def final_scores(runs, randoms: dict[str, float | None]) -> dict:
+    """Each run's final score (``Run.final_score``) on the normalised scale: 0 the random
+    policy, 1 the threshold."""
+    out = {}
+    for key, run in runs.items():
+        random = randoms[key[0]]
+        if random is not None:
+            out[key] = (run.final_score() - random) / (run.summary["threshold"] - random)
+    return out
+
+
 # ---------------------------------------------------------------------------- the report's parts
 
 
@@ -282,7 +301,10 @@ def _stat_text(stat: CellStat | None) -> str:
     if stat is None:
         return "missing"
     mark = MARK if stat.censored else ""
-    return f"{_fmt(stat.median)}{mark} [{_fmt(stat.lo)}, {_fmt(stat.hi)}] {stat.converged}/{stat.n}"
+    return (
+        f"{_fmt(stat.median)}{mark} [{_fmt(stat.lo)}, {_fmt(stat.hi)}] ({stat.coverage:.1%}) "
+        f"{stat.converged}/{stat.n}"
+    )
 
 
 def read_seed_table(path: Path = SEED_TABLE) -> dict[str, dict[str, str]]:
@@ -398,34 +420,72 @@ def plot_curves(design: Design, runs, fig_dir: Path) -> list[tuple[str, Path]]:
     return out
 
 
+def plot_weight_diagnostics(design: Design, runs, fig_dir: Path) -> list[tuple[str, Path]]:
+    """Per cell with P runs: the sampled batches' mean and smallest PER importance weight
+    (``train/is_weight_mean``, ``train/is_weight_min``) against env steps, the median over seeds,
+    log scale, so a collapse of the weights (and with them of the update) is seen at once."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = []
+    for cell, spec in design.cells.items():
+        logged = {}
+        for strategy in spec["strategies"]:
+            if "p" not in parse_strategy(strategy):
+                continue
+            rs = [r for (c, s, _), r in sorted(runs.items()) if c == cell and s == strategy]
+            series = [
+                (
+                    read_scalar(r.folder, "train/is_weight_mean"),
+                    read_scalar(r.folder, "train/is_weight_min"),
+                )
+                for r in rs
+            ]
+            series = [(m, lo) for m, lo in series if len(m[0])]
+            if series:
+                logged[strategy] = series
+        if not logged:
+            continue
+        fig, axes = plt.subplots(1, 2, figsize=(8, 3), sharex=True, sharey=True)
+        for i, (strategy, series) in enumerate(logged.items()):
+            for ax, which in zip(axes, (0, 1)):
+                steps = series[0][which][0]
+                n = min(len(x[which][0]) for x in series)
+                values = np.median(np.array([x[which][1][:n] for x in series]), axis=0)
+                ax.plot(steps[:n], values, color=f"C{i}", lw=1, label=f"{strategy} ({len(series)})")
+        for ax, title in zip(axes, ("mean weight of the batch", "smallest weight of the batch")):
+            ax.set_yscale("log")
+            ax.set_title(title, fontsize=9)
+            ax.set_xlabel("env steps", fontsize=8)
+            ax.xaxis.set_major_formatter(_thousands)
+        axes[0].set_ylabel("PER importance weight", fontsize=8)
+        axes[0].legend(fontsize=7, loc="best")
+        fig.suptitle(f"{cell}: importance weights, median over seeds", fontsize=10)
+        fig.tight_layout()
+        path = fig_dir / f"weights_{cell}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        out.append((cell, path))
+    return out
+
+
 def _common_seeds(keys: list[tuple[str, str]], runs) -> list[int]:
     sets = [{seed for (c, s, seed) in runs if (c, s) == key} for key in keys]
     return sorted(set.intersection(*sets)) if sets else []
 
 
-def technique_effects(design: Design, runs, scores) -> str:
-    """C, P, H: with against without on matched cells, as rliable's probability of improvement
-    (of the normalised score) and the geometric mean ratio of steps to convergence."""
-    from rliable import metrics
-
-    lines = [
-        "| technique | matched cells | seeds each | P(with > without) [95% CI] "
-        "| steps to convergence, with / without [95% CI] |",
-        "| --- | --- | ---: | --- | --- |",
-    ]
-    skipped = 0  # matched cells without 2+ seeds in both (the Missing list names them)
-    for letter in "cph":
-        pairs = []
-        for cell, spec in design.cells.items():
-            for strategy in spec["strategies"]:
-                letters = parse_strategy(strategy)
-                if letter in letters:
-                    continue
-                with_name = _strategy_name(letters | {letter})
-                if with_name in spec["strategies"]:
-                    pairs.append((cell, strategy, with_name))
-        usable = []
-        for cell, without, with_ in pairs:
+def matched_pairs(design: Design, runs, scores, letter: str):
+    """(usable, skipped) for technique ``letter``: every (cell, without, with, seeds) where both
+    strategies of a cell differ by ``letter`` alone and have 2+ seeds finished in common."""
+    usable, skipped = [], 0
+    for cell, spec in design.cells.items():
+        for without in spec["strategies"]:
+            letters = parse_strategy(without)
+            if letter in letters or _strategy_name(letters | {letter}) not in spec["strategies"]:
+                continue
+            with_ = _strategy_name(letters | {letter})
             seeds = _common_seeds([(cell, without), (cell, with_)], runs)
             if len(seeds) >= 2 and all(
                 (cell, s, seed) in scores for s in (without, with_) for seed in seeds
@@ -433,27 +493,56 @@ def technique_effects(design: Design, runs, scores) -> str:
                 usable.append((cell, without, with_, seeds))
             else:
                 skipped += 1
+    return usable, skipped
+
+
+def _effects(usable, runs, scores, finals) -> list[str]:
+    """The effect columns for matched ``usable`` pairs (seeds x pairs matrices): P(with >
+    without) of the normalised score and of the final score, and the geometric mean ratio of
+    steps to the first and to the stable convergence, each [95% stratified bootstrap CI]."""
+    from rliable import metrics
+
+    n = min(len(seeds) for *_, seeds in usable)
+    out = []
+    for values in (scores, finals):
+        with_, without = (
+            _matched(usable, n, side, lambda c, s, k, v=values: v[(c, s, k)]) for side in (1, 0)
+        )
+        out.append(_interval((with_, without), metrics.probability_of_improvement))
+    for unit in ("steps", "stable"):
+        with_, without = (
+            _matched(usable, n, side, lambda c, s, k, u=unit: runs[(c, s, k)].to_convergence(u)[0])
+            for side in (1, 0)
+        )
+        out.append(_interval((with_, without), lambda a, b: math.exp(np.mean(np.log(a / b)))))
+    return [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in out]
+
+
+EFFECT_HEADER = (
+    "P(with > without), score | P(with > without), final score "
+    "| steps to convergence, with / without | steps to stable convergence, with / without"
+)
+
+
+def technique_effects(design: Design, runs, scores, finals=None) -> str:
+    """C, P, H: with against without on matched cells, as rliable's probability of improvement
+    (of the normalised score, and of the final score) and the geometric mean ratio of steps to
+    the first and to the stable convergence, each [95% CI]."""
+    finals = scores if finals is None else finals
+    lines = [
+        f"| technique | matched cells | seeds each | {EFFECT_HEADER} |",
+        "| --- | --- | ---: | --- | --- | --- | --- |",
+    ]
+    skipped = 0  # matched cells without 2+ seeds in both (the Missing list names them)
+    for letter in "cph":
+        usable, left_out = matched_pairs(design, runs, scores, letter)
+        skipped += left_out
         if not usable:
-            lines.append(f"| {letter.upper()} | none with 2+ matched seeds | | | |")
+            lines.append(f"| {letter.upper()} | none with 2+ matched seeds | | | | | |")
             continue
         n = min(len(seeds) for *_, seeds in usable)
-
-        def score(c, s, seed):
-            return scores[(c, s, seed)]
-
-        def steps(c, s, seed):
-            return runs[(c, s, seed)].to_convergence("steps")[0]
-
-        with_scores, without_scores = _matched(usable, n, 1, score), _matched(usable, n, 0, score)
-        p, lo, hi = _interval((with_scores, without_scores), metrics.probability_of_improvement)
-        with_steps, without_steps = _matched(usable, n, 1, steps), _matched(usable, n, 0, steps)
-        r, rlo, rhi = _interval(
-            (with_steps, without_steps), lambda a, b: math.exp(np.mean(np.log(a / b)))
-        )
-        lines.append(
-            f"| {letter.upper()} | {len(usable)} | {n} | {p:.2f} [{lo:.2f}, {hi:.2f}] "
-            f"| {r:.2f} [{rlo:.2f}, {rhi:.2f}] |"
-        )
+        effects = " | ".join(_effects(usable, runs, scores, finals))
+        lines.append(f"| {letter.upper()} | {len(usable)} | {n} | {effects} |")
     if skipped:
         lines.append("")
         lines.append(
@@ -461,6 +550,29 @@ def technique_effects(design: Design, runs, scores) -> str:
             "(listed under Missing)."
         )
     return "\n".join(lines)
+
+
+def cell_effects(design: Design, runs, scores, finals) -> tuple[str, list[str]]:
+    """Each technique in each cell, so that no aggregate hides a cell where it hurts: the same
+    columns as ``technique_effects`` for one (cell, without, with) pair at a time. Returns the
+    table and the pairs where the technique hurts (the score's P(with > without) CI below 0.5)."""
+    lines = [
+        f"| technique | cell | without -> with | seeds | {EFFECT_HEADER} |",
+        "| --- | --- | --- | ---: | --- | --- | --- | --- |",
+    ]
+    harms = []
+    for letter in "cph":
+        usable, _ = matched_pairs(design, runs, scores, letter)
+        for pair in usable:
+            cell, without, with_, seeds = pair
+            effects = _effects([pair], runs, scores, finals)
+            if float(effects[0].split("[")[1].split(",")[1].rstrip("]")) < 0.5:
+                harms.append(f"{letter.upper()} on {cell} (`{without}` -> `{with_}`)")
+            lines.append(
+                f"| {letter.upper()} | {cell} | `{without}` -> `{with_}` | {len(seeds)} "
+                f"| {' | '.join(effects)} |"
+            )
+    return "\n".join(lines), harms
 
 
 def _interval(scores, func) -> tuple[float, float, float]:
@@ -754,6 +866,8 @@ def write_report(
     fig_dir.mkdir(exist_ok=True)
     seeds = seed_table and read_seed_table(seed_table)
     scores, randoms = normalised_scores(design, runs)
+    finals = final_scores(runs, randoms)
+    per_cell, harms = cell_effects(design, runs, scores, finals)
     expected = sum(len(s["strategies"]) * s["seeds"] for s in design.cells.values())
     missing = missing_runs(design, runs)
     parts = [
@@ -767,7 +881,9 @@ def write_report(
         "",
         "## Convergence (the seed paper's Table 1)",
         "",
-        "Each cell: median over seeds [95% bootstrap CI] and the seeds that converged (an eval "
+        "Each cell: median over seeds [an interval for the median] (its exact coverage: the "
+        "binomial probability that the population median lies in it; [min, max] where the seeds "
+        "are too few to reach 95%) and the seeds that converged (an eval "
         "reaching the task's threshold, confirmed over fresh episodes). "
         f"{MARK}: a run that did not converge counts at its budget. N/A: the study does not run "
         "the strategy on that cell (no goal version of the task)."
@@ -786,11 +902,33 @@ def write_report(
         "",
         convergence_table(design, runs, "steps"),
         "",
+        f"### {UNITS['stable'].capitalize()}",
+        "",
+        "To the first eval from which every later eval of the run reaches the threshold (no "
+        "confirmation run); a run whose last eval is below it counts at its budget.",
+        "",
+        convergence_table(design, runs, "stable"),
+        "",
         "## Learning curves",
         "",
     ]
     for cell, path in plot_curves(design, runs, fig_dir):
         parts += [f"![{cell}]({path.parent.name}/{path.name})", ""]
+    weights = plot_weight_diagnostics(design, runs, fig_dir)
+    if weights:
+        parts += [
+            "## PER importance weights",
+            "",
+            "Per cell with P runs (that logged them): the mean and the smallest importance weight "
+            "of the sampled batches (`train/is_weight_mean`, `train/is_weight_min`), the median "
+            "over seeds. A mean far below 1 shrinks every update by that factor: normalised by "
+            "the buffer's largest weight (`replay.weight_norm=buffer`, TorchRL's), an audit of "
+            "this study's earlier P runs found it at ~1e-3 from their losses; the default, the "
+            "sampled batch's largest (`batch`), keeps the batch's largest weight at 1.",
+            "",
+        ]
+        for cell, path in weights:
+            parts += [f"![{cell} weights]({path.parent.name}/{path.name})", ""]
     parts += [
         "## Normalised score",
         "",
@@ -803,7 +941,29 @@ def write_report(
         "",
         "## Per technique",
         "",
-        technique_effects(design, runs, scores),
+        "Score: the normalised area under the eval curve; final score: the mean of the last "
+        f"{FINAL_FRACTION:.0%} of the evals on the same scale. Steps to stable convergence: to the "
+        "first eval from which every later eval of the run is at the threshold or above (the "
+        "first crossing counts an eval that may fall back). A run that did not converge counts at "
+        "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with 4-5 seeds a "
+        "cell, a percentile bootstrap covers less than its nominal level.",
+        "",
+        technique_effects(design, runs, scores, finals),
+        "",
+        "### Per cell",
+        "",
+        "Each technique in each cell where both strategies ran (a pair of strategies that differ "
+        "by that letter alone), so that an aggregate does not hide a cell where it hurts.",
+        "",
+        per_cell,
+        "",
+        (
+            "Where the technique hurts (the score's P(with > without) CI lies below 0.5): "
+            + "; ".join(harms)
+            + "."
+        )
+        if harms
+        else "No cell where a technique's score CI lies below 0.5.",
         "",
         "## Across tasks",
         "",

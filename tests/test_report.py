@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 from pathlib import Path
@@ -17,7 +16,7 @@ from chapter_trl.report import (
     cell_stats,
     load_design,
     load_runs,
-    median_ci,
+    median_interval,
     normalised_auc,
     normalised_scores,
     technique_effects,
@@ -28,47 +27,38 @@ BUDGET = 1000
 WARMUP = 100
 
 
-def exact_percentile_ci(values, level=0.95):
-    """The percentile bootstrap CI of the median by brute force: all n^n ordered resamples."""
-    x = np.asarray(values, float)
-    n = len(x)
-    medians = np.sort([np.median(x[list(i)]) for i in itertools.product(range(n), repeat=n)])
-    cdf = np.arange(1, len(medians) + 1) / len(medians)
-    lo = medians[np.searchsorted(cdf, (1 - level) / 2 - 1e-12)]
-    hi = medians[np.searchsorted(cdf, (1 + level) / 2 - 1e-12)]
-    return lo, hi
-
-
-def binomial_ci(values, level=0.95):
-    """For odd n the bootstrap median is an order statistic: P(M <= x_(k)) = P(Bin(n, k/n) >= m)."""
-    x = np.sort(np.asarray(values, float))
-    n, m = len(x), (len(x) + 1) // 2
-
-    def cdf(k):
-        p = k / n
-        return sum(math.comb(n, j) * p**j * (1 - p) ** (n - j) for j in range(m, n + 1))
-
-    lo = next(x[k - 1] for k in range(1, n + 1) if cdf(k) >= (1 - level) / 2 - 1e-12)
-    hi = next(x[k - 1] for k in range(1, n + 1) if cdf(k) >= (1 + level) / 2 - 1e-12)
-    return lo, hi
+def binomial_coverage(n, k):
+    """P(x(k) <= median <= x(n+1-k)) for n draws: the number B of draws below the median is
+    Binomial(n, 1/2), and the interval misses when B < k or B > n - k."""
+    return sum(math.comb(n, j) for j in range(k, n - k + 1)) / 2**n
 
 
 @pytest.mark.parametrize(
-    "values", [[5, 1, 9], [3, 3, 8, 1, 7], [10, 20, 30, 40], [1, 2, 2, 5, 9, 11], [4.0]]
+    "n,k,coverage", [(4, 1, 0.875), (5, 1, 0.9375), (6, 1, 0.96875), (10, 2, 0.978515625)]
 )
-def test_median_ci_is_the_exact_percentile_bootstrap(values):
-    median, lo, hi = median_ci(values)
+def test_median_interval_takes_order_statistics_at_their_binomial_coverage(n, k, coverage):
+    values = np.arange(n, 0, -1) * 10.0  # unsorted on purpose
+    median, lo, hi, level = median_interval(values)
     assert median == np.median(values)
-    if len(values) <= 6:
-        assert (lo, hi) == pytest.approx(exact_percentile_ci(values))
-    if len(values) % 2:
-        assert (lo, hi) == pytest.approx(binomial_ci(values))
+    assert (lo, hi) == (10.0 * k, 10.0 * (n + 1 - k))
+    assert level == pytest.approx(coverage) == pytest.approx(binomial_coverage(n, k))
+    # the narrowest interval that reaches 95%, or [min, max] where none does
+    assert binomial_coverage(n, k + 1) < 0.95
+    assert level >= 0.95 or k == 1
 
 
-def test_median_ci_beyond_exact_is_close_to_the_formula():
-    values = [float(v) for v in range(1, 12)]  # 11 seeds: Monte Carlo
-    _, lo, hi = median_ci(values)
-    assert (lo, hi) == pytest.approx(binomial_ci(values))
+@pytest.mark.parametrize("n", [4, 5, 10])
+def test_median_interval_covers_as_often_as_it_says(n):
+    """Simulated seeds from a skewed distribution (log-normal, median 1): the share of intervals
+    holding the true median is the stated coverage, within 3 standard errors."""
+    rng = np.random.default_rng(n)
+    trials = 4000
+    hits = 0
+    for _ in range(trials):
+        _, lo, hi, level = median_interval(rng.lognormal(0.0, 1.0, size=n))
+        hits += lo <= 1.0 <= hi
+    se = math.sqrt(level * (1 - level) / trials)
+    assert abs(hits / trials - level) < 3 * se, (hits / trials, level)
 
 
 def write_run(
@@ -188,10 +178,10 @@ def test_table_medians_cis_fractions_and_na(study):
     steps = cell_stats(design, runs, "steps")
     a = steps["baseline"]["A"]
     assert (a.median, a.converged, a.n) == (200, 3, 3) and not a.censored
-    assert (a.lo, a.hi) == pytest.approx(binomial_ci([100, 300, 200]))
+    assert (a.lo, a.hi, a.coverage) == (100, 300, 0.75)  # [min, max] of 3: 1 - 2/8
     c = steps["c"]["A"]
     assert (c.median, c.converged, c.n) == (70, 2, 3) and c.censored
-    assert (c.lo, c.hi) == pytest.approx(binomial_ci([50, 70, 1000]))
+    assert (c.lo, c.hi) == (50, 1000)
     episodes = cell_stats(design, runs, "episodes")
     assert episodes["c"]["A"].median == 7  # 5, 7, 40 (the episodes it ran, at the budget)
     assert "A" not in steps["h"] and "A" not in steps["p"]  # N/A
@@ -225,7 +215,7 @@ def test_technique_effect_on_matched_cells(study):
     assert cells[3].startswith(f"{(1 + 0.5 + 0.5) / 3:.2f} [")
     # steps: A 50/100 and 70/300, B 1 four times: geometric mean over the 6 pairs
     ratio = math.exp((math.log(50 / 100) + math.log(70 / 300)) / 6)
-    assert cells[4].startswith(f"{ratio:.2f} [")
+    assert cells[5].startswith(f"{ratio:.2f} [")
 
 
 def test_report_file_lists_missing_and_shows_the_seed_paper(study):
@@ -295,3 +285,110 @@ def test_bitflip_section_shows_the_sweeps_budgets_and_lists_what_has_not_run(tmp
         "DQN+HER n=64 seeds 0, 1, 2",
     ]
     assert (tmp_path / "bitflip.png").exists()
+
+
+def test_per_runs_get_an_importance_weight_figure(tmp_path):
+    design = {
+        "name": "weights",
+        "cells": {
+            "A": {
+                "recipe": "dqn",
+                "task": "A",
+                "strategies": ["baseline", "p"],
+                "seeds": 2,
+                "overrides": [],
+            },
+        },
+    }
+    OmegaConf.save(OmegaConf.create(design), tmp_path / "study.yaml")
+    for strategy in ("baseline", "p"):
+        for seed in range(2):
+            folder = write_run(
+                tmp_path, "A", strategy, seed, converged_at=300, eval_curve=[(300, 1.0)]
+            )
+            if strategy == "p":
+                train = folder / "logs" / "scalars" / "train"
+                (train / "is_weight_mean.csv").write_text("200,0.5\n400,0.4\n")
+                (train / "is_weight_min.csv").write_text("200,0.1\n400,0.05\n")
+    text = write_report(tmp_path, seed_table=None).read_text()
+    assert "## PER importance weights" in text and "figures/weights_A.png" in text
+    assert (tmp_path / "figures" / "weights_A.png").stat().st_size > 0
+
+
+def test_no_weight_section_without_logged_weights(study):
+    text = write_report(study).read_text()
+    assert "## PER importance weights" not in text
+
+
+def _run(curve, threshold=1.0):
+    from chapter_trl.report import Run
+
+    frames, values = zip(*curve)
+    return Run(
+        cell="A",
+        strategy="baseline",
+        seed=0,
+        folder=Path("."),
+        summary={"threshold": threshold, "converged": True, "steps_to_convergence": frames[0]},
+        budget=BUDGET,
+        warmup=WARMUP,
+        eval_frames=np.array(frames, float),
+        eval_scores=np.array(values, float),
+        random_returns=[],
+    )
+
+
+@pytest.mark.parametrize(
+    "curve,stable,final",
+    [
+        ([(100, 1.0), (200, 0.2), (300, 1.0), (400, 1.2)], 300, 1.2),  # a lucky first crossing
+        ([(100, 1.0), (200, 1.0)], 100, 1.0),  # above from the first eval on
+        ([(100, 1.0), (200, 0.5)], None, 0.5),  # fell back at the end: never stable
+        ([(100, 0.0), (200, 0.5), (300, 0.9)], None, 0.9),  # never reached
+    ],
+)
+def test_stable_convergence_and_final_score_on_hand_made_curves(curve, stable, final):
+    run = _run(curve)
+    assert run.stable_step() == stable
+    assert run.to_convergence("stable") == ((stable, False) if stable else (BUDGET, True))
+    assert run.final_score() == pytest.approx(final)  # the last 10% of <= 9 evals: the last one
+
+
+def test_final_score_averages_the_last_tenth_of_the_evals():
+    run = _run([(10 * i, float(i)) for i in range(1, 21)])  # 20 evals: the last 2
+    assert run.final_score() == pytest.approx((19 + 20) / 2)
+
+
+def test_per_cell_effects_name_the_cell_where_a_technique_hurts(tmp_path):
+    """Cell A: c helps in every seed; cell B: c hurts in every seed. The aggregate over both says
+    little; the per-cell table says which cell is which."""
+    from chapter_trl.report import cell_effects, final_scores
+
+    cells = {
+        name: {
+            "recipe": "dqn",
+            "task": name,
+            "strategies": ["baseline", "c"],
+            "seeds": 5,
+            "overrides": [],
+        }
+        for name in ("A", "B")
+    }
+    OmegaConf.save(OmegaConf.create({"name": "harm", "cells": cells}), tmp_path / "study.yaml")
+    fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 1.0)]
+    for seed in range(5):
+        jitter = [(f + seed, v) for f, v in fast]
+        write_run(tmp_path, "A", "c", seed, converged_at=200 + seed, eval_curve=jitter)
+        write_run(tmp_path, "A", "baseline", seed, converged_at=800, eval_curve=slow)
+        write_run(tmp_path, "B", "c", seed, converged_at=800, eval_curve=slow)
+        write_run(tmp_path, "B", "baseline", seed, converged_at=200 + seed, eval_curve=jitter)
+    design = load_design(tmp_path)
+    runs, _ = load_runs(tmp_path, design)
+    scores, randoms = normalised_scores(design, runs)
+    table, harms = cell_effects(design, runs, scores, final_scores(runs, randoms))
+    rows = {line.split("|")[2].strip(): line for line in table.splitlines()[2:]}
+    assert rows["A"].split("|")[5].strip().startswith("1.00 [1.00, 1.00]")
+    assert rows["B"].split("|")[5].strip().startswith("0.00 [0.00, 0.00]")
+    assert harms == ["C on B (`baseline` -> `c`)"]
+    text = write_report(tmp_path, seed_table=None).read_text()
+    assert "Where the technique hurts" in text and "C on B" in text
