@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import statistics
 from pathlib import Path
 
 
@@ -35,3 +36,25 @@ def exit_if_stopped(summary: dict) -> None:
             f"stopped at {summary['frames']} frames; not recorded. The same command resumes "
             f"this run from {summary['run_dir']}"
         )
+
+
+def spread(values: list[float]) -> dict:
+    """Median, min and max of a figure over seeds, and how many seeds: what a benchmark's plot
+    and table show per point."""
+    return {
+        "median": statistics.median(values),
+        "min": min(values),
+        "max": max(values),
+        "seeds": len(values),
+    }
+
+
+def save_figure(fig, ax, path: Path, dpi: int = 110) -> Path:
+    """Legend, layout, written to ``path``, closed."""
+    import matplotlib.pyplot as plt
+
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path

@@ -1,0 +1,45 @@
+"""The PER and CER papers' small experiments (benchmarks/cliffwalk.py, benchmarks/cer_gridworld.py):
+their tasks and learners are what the papers describe, checked on small sizes."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import cer_gridworld  # noqa: E402
+import cliffwalk  # noqa: E402
+
+
+@pytest.mark.parametrize("n", [1, 3, 6])
+def test_cliffwalk_memory_holds_every_action_sequence_once(n):
+    rows, right = cliffwalk.cliffwalk_memory(n, np.random.default_rng(0))
+    assert len(rows) == 2 ** (n + 1) - 2
+    assert sum(r for _, _, r, _, _ in rows) == 1.0  # one success among 2^n sequences
+    # (s, wrong) once per sequence reaching s with a wrong next action: 2^(n-1-s) times
+    for s in range(n):
+        wrong = [row for row in rows if row[0] == s and row[1] != right[s]]
+        assert len(wrong) == 2 ** (n - 1 - s) and all(row[4] for row in wrong)
+
+
+def test_cliffwalk_learner_starts_from_the_true_q_error_and_the_oracle_solves_it():
+    n = 5
+    rng = np.random.default_rng(1)
+    rows, right = cliffwalk.cliffwalk_memory(n, rng)
+    agent = cliffwalk.Tabular(n, right, rng)
+    q, target = np.array(agent.q), np.array(agent.target)
+    assert target[n - 1, right[n - 1]] == 1.0 and target[0, right[0]] == agent.gamma ** (n - 1)
+    assert agent.loss() == pytest.approx(((q - target) ** 2).mean())
+    result = cliffwalk.learn("oracle", n, 0, 1e-3, 10_000)
+    uniform = cliffwalk.learn("uniform", n, 0, 1e-3, 1_000_000)
+    assert result["solved"] and uniform["solved"] and result["updates"] < uniform["updates"]
+
+
+def test_gridworld_storage_wraps_and_a_cer_run_completes_episodes():
+    storage = cer_gridworld.IndexStorage(3)
+    slots = [storage.write() for _ in range(5)]
+    assert slots == [0, 1, 2, 0, 1] and len(storage) == 3
+    row = cer_gridworld.run("c", 50, 0, grid=4, steps=300, batch=4)
+    assert row["wrapped"] and row["episodes"] > 0
