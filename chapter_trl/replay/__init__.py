@@ -6,6 +6,7 @@ replay, the base sampler), H (hindsight relabelling, the buffer's sample-time re
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from collections.abc import Sequence
 
@@ -14,6 +15,7 @@ from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayB
 from torchrl.data.replay_buffers import Sampler
 from torchrl.envs.transforms import Transform
 
+from chapter_trl.replay.buffer import ReplayBuffer
 from chapter_trl.replay.samplers import (
     WEIGHT_NORMS,
     AnnealedPrioritizedSampler,
@@ -159,7 +161,7 @@ def make_replay_buffer(
         "priority_key": "td_error",
     }
     if "h" not in letters:
-        rb = TensorDictReplayBuffer(**kwargs)
+        rb = ReplayBuffer(**kwargs)
     else:
         from chapter_trl.replay.her import HindsightReplayBuffer, HindsightStoreReplayBuffer
 
@@ -169,7 +171,7 @@ def make_replay_buffer(
             her_strategy,
             f"one of {', '.join(HER_STRATEGIES)}",
         )
-        _check(her_k >= 0, "replay.her_k", her_k, ">= 0")
+        _check(math.isfinite(her_k) and her_k >= 0, "replay.her_k", her_k, "finite and >= 0")
         _check(her_mode in HER_MODES, "replay.her_mode", her_mode, f"one of {', '.join(HER_MODES)}")
         if goal_task is None or not hasattr(goal_task, "compute_reward"):
             raise ValueError(

@@ -20,13 +20,23 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs.transforms import Compose, Transform
+
+from chapter_trl.replay.buffer import ReplayBuffer
 
 GOAL = "desired_goal"
 ACHIEVED = "achieved_goal"
 NEXT_GOAL = ("next", GOAL)
 NEXT_ACHIEVED = ("next", ACHIEVED)
+# what HER reads and rewrites in a stored transition
+REQUIRED_KEYS = (
+    GOAL,
+    NEXT_GOAL,
+    NEXT_ACHIEVED,
+    ("next", "reward"),
+    ("next", "terminated"),
+    ("next", "done"),
+)
 
 
 class GoalFunctions(Protocol):
@@ -110,7 +120,7 @@ def _uniform(n: int) -> np.ndarray:
     return torch.rand(n, dtype=torch.float64).numpy()
 
 
-class _Hindsight(TensorDictReplayBuffer):
+class _Hindsight(ReplayBuffer):
     """What both HER buffers hold: the task's goal functions, the goal strategy, k, n_envs."""
 
     def __init__(
@@ -127,9 +137,29 @@ class _Hindsight(TensorDictReplayBuffer):
         self.strategy = strategy
         self.k = k
         self.n_envs = n_envs
+        self._keys_checked = False
 
     def add(self, data: TensorDictBase) -> int:
         return self.extend(data.unsqueeze(0))[0]
+
+    def _check_keys(self, td: TensorDictBase) -> None:
+        """On the first write: every key HER reads or rewrites is there, else an error naming
+        it (instead of an AttributeError on None at the first relabelling)."""
+        if self._keys_checked:
+            return
+        keys = set(td.keys(include_nested=True))
+        missing = [k for k in REQUIRED_KEYS if k not in keys]
+        if missing:
+
+            def name(key) -> str:
+                return ".".join(key) if isinstance(key, tuple) else key
+
+            raise ValueError(
+                f"HER needs the keys {', '.join(map(name, missing))} in every written transition "
+                "(a goal task's desired and achieved goals, reward and termination); the data "
+                f"has {', '.join(sorted(map(name, keys)))}"
+            )
+        self._keys_checked = True
 
 
 class HindsightReplayBuffer(_Hindsight):
@@ -172,6 +202,7 @@ class HindsightReplayBuffer(_Hindsight):
             raise ValueError(
                 f"HER writes time-major batches of n_envs={self.n_envs} envs; got {n} transitions"
             )
+        self._check_keys(tensordicts)
         index = super().extend(tensordicts, update_priority=update_priority)
         self._record(tensordicts.get(("next", "done")).reshape(-1))
         return index
@@ -209,6 +240,15 @@ class HindsightReplayBuffer(_Hindsight):
         self._last[slots] = last.reshape(-1)
         self._running_first = np.where(done[-1], -1, first[-1])
         self._n_written += n
+
+    def empty(self, empty_write_count: bool = True) -> None:
+        """Empty the storage and the episode bookkeeping with it (goals of a refilled buffer
+        must come from its own episodes)."""
+        super().empty(empty_write_count=empty_write_count)
+        self._n_written = 0
+        self._first[:] = -1  # in place: the torch views stay valid
+        self._last[:] = -1
+        self._running_first[:] = -1
 
     def end_episodes(self, envs) -> None:
         """End the running episode of each env in ``envs`` at its latest stored step: the
@@ -336,8 +376,15 @@ class HindsightStoreReplayBuffer(_Hindsight):
         indices stay real transitions)."""
         self._cut.update(int(e) for e in envs)
 
+    def empty(self, empty_write_count: bool = True) -> None:
+        """Empty the storage and the episodes still gathering."""
+        super().empty(empty_write_count=empty_write_count)
+        self._running = [[] for _ in range(self.n_envs)]
+        self._cut.clear()
+
     def extend(self, tensordicts: TensorDictBase, *, update_priority: bool | None = None):
         tensordicts = tensordicts.reshape(-1)
+        self._check_keys(tensordicts)
         copies = self._copies_of_finished_episodes(tensordicts)
         if copies is not None and self.k:
             super().extend(copies, update_priority=update_priority)

@@ -43,6 +43,20 @@ class BetaSchedule:
 
 
 WEIGHT_NORMS = ("batch", "buffer")
+_EMPTY_STORAGE_ERROR = "Cannot sample from an empty storage."  # TorchRL samplers' words
+
+
+def _refuse_multidimensional(storage, sampler) -> None:
+    """CER's newest index and rank PER's ranking are of a flat storage; TorchRL's samplers also
+    take [T, n_envs] storages, ours refuse them (write time-major data flattened instead)."""
+    if storage is not None and getattr(storage, "ndim", 1) > 1:
+        raise ValueError(
+            f"{type(sampler).__name__} supports one-dimensional storages only; got a storage "
+            f"of shape {tuple(storage.shape)} (extend with data flattened to one dimension, "
+            "time-major for several envs)"
+        )
+
+
 _NO_INDEX = torch.zeros(0, dtype=torch.long)
 
 
@@ -165,9 +179,17 @@ class CombinedSampler(Sampler):
         self.base = base
         self.n_latest = n_latest
         self._latest = torch.zeros(0, dtype=torch.long)
+        self._initialised = False  # a prioritized base holds the storage's priorities
 
     # --- what CER adds -------------------------------------------------------------------------
     def sample(self, storage: Storage, batch_size: int):
+        _refuse_multidimensional(storage, self)
+        if isinstance(self.base, PrioritizedSampler) and not self._initialised:
+            # TorchRL's buffer gives a filled storage default priorities only when its sampler
+            # is a PrioritizedSampler itself: do it for the one inside
+            if len(storage) and self.base._sum_tree.query(0, len(storage)) <= 0:
+                self.base.mark_update(torch.arange(len(storage)), storage=storage)
+            self._initialised = True
         forced = self._latest[-self.n_latest :]
         n_draw = batch_size - forced.numel()
         if hasattr(self.base, "sample_with"):  # our PER samplers: one beta, one norm for all
@@ -234,6 +256,7 @@ class CombinedSampler(Sampler):
     def _empty(self) -> None:
         self.base._empty()
         self._latest = torch.zeros(0, dtype=torch.long)
+        self._initialised = False
 
     def dumps(self, path) -> None:
         path = Path(path)
@@ -282,6 +305,7 @@ class RankPrioritizedSampler(Sampler):
         _check_weight_norm(weight_norm)
         super().__init__()
         self.weight_norm = weight_norm
+        self.reduction = "max"  # TorchRL's buffers reduce a transition's priorities with it
         self._capacity, self._alpha, self.schedule = max_capacity, alpha, schedule
         self._beta = schedule.start
         self._eps, self.sort_every = eps, sort_every
@@ -308,7 +332,11 @@ class RankPrioritizedSampler(Sampler):
         return self._entries[: self._n][::-1]
 
     # --- writes: new transitions go to the top ------------------------------------------------
-    def extend(self, index) -> None:
+    def mark_update(self, index, *, storage=None) -> None:
+        """Slots (over)written: ranked first at once. TorchRL's writers call this on every buffer
+        attached to the storage (a second buffer sharing it included), before the writing
+        buffer's own ``extend``, which then has nothing left to do."""
+        _refuse_multidimensional(storage, self)
         new = torch.as_tensor(index).reshape(-1).numpy().astype(np.int64)
         self._priority[new] = self._max_priority
         self._duplicates += int(self._present[new].sum())
@@ -321,8 +349,11 @@ class RankPrioritizedSampler(Sampler):
         if self._duplicates > max(16, self._n // 100):
             self.sort()
 
+    def extend(self, index) -> None:  # the writer's mark_update has ranked them
+        return None
+
     def add(self, index) -> None:
-        self.extend(torch.as_tensor([index]))
+        return None
 
     # --- sampling ------------------------------------------------------------------------------
     def sample(self, storage: Storage, batch_size: int):
@@ -330,9 +361,12 @@ class RankPrioritizedSampler(Sampler):
 
     def sample_with(self, storage: Storage, n_draw: int, forced: torch.Tensor):
         """``n_draw`` indices drawn by rank, then ``forced``; weights for all of them."""
+        _refuse_multidimensional(storage, self)
+        if self._n == 0 and len(storage):  # a storage filled before this sampler was made
+            self.mark_update(torch.arange(len(storage)))
         n = self._n
         if n == 0:
-            raise RuntimeError("RankPrioritizedSampler: sampling from an empty buffer")
+            raise RuntimeError(_EMPTY_STORAGE_ERROR)
         u = torch.rand(max(n_draw, 0), dtype=torch.float64).numpy() * self._cum[n - 1]
         ranks = np.minimum(np.searchsorted(self._cum[:n], u, side="right"), n - 1)  # 0-based
         index = torch.from_numpy(self._entries[n - 1 - ranks])
@@ -375,6 +409,8 @@ class RankPrioritizedSampler(Sampler):
             "n_samples": self._n_samples,
             "since_sort": self._since_sort,
             "beta": self._beta,
+            "alpha": self._alpha,
+            "eps": self._eps,
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
@@ -390,6 +426,11 @@ class RankPrioritizedSampler(Sampler):
         self._n_samples = state_dict["n_samples"]
         self._since_sort = state_dict["since_sort"]
         self._beta = state_dict["beta"]
+        self._eps = state_dict.get("eps", self._eps)
+        alpha = state_dict.get("alpha", self._alpha)  # checkpoints before alpha was saved
+        if alpha != self._alpha:
+            self._alpha = alpha
+            self._cum = np.cumsum(np.arange(1, len(self._cum) + 1, dtype=np.float64) ** -alpha)
 
     def dumps(self, path) -> None:
         Path(path).mkdir(parents=True, exist_ok=True)
