@@ -162,6 +162,7 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
     memmap = cfg.replay.storage == "memmap"  # a memmap buffer is written by its own dumps()
 
     def checkpoint() -> None:
+        check_finite_parameters(agent, update=agent.n_updates, frames=p.frames)
         p.wall_time_s = time.perf_counter() - start
         state = snapshot(p, rb, agent, evaluator, convergence, log, collector, memmap)
         write_checkpoint(run_dir, p.frames, state, rb if memmap else None)
@@ -254,8 +255,8 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
         "run_dir": str(run_dir),
         "cpu": cpu_info(),  # the same seed gives another trajectory on another CPU kind
     }
-    log.write_summary(summary)
     log.plot(f"{cfg.task} {cfg.replay.strategy} seed {cfg.seed}", task.threshold)
+    log.write_summary(summary)  # last: a folder with a summary holds a whole run
     log.close()
     if not (cfg.checkpoint.keep_final or stopped):
         remove_checkpoints(run_dir)  # after the summary: a kill in between leaves a finished run
@@ -294,6 +295,17 @@ def check_finite(update: int, frames: int, **tensors: torch.Tensor) -> None:
             raise FloatingPointError(
                 f"non-finite {name} at update {update} (frame {frames}): {value.flatten()[:8]}; "
                 "the run stops here and its last checkpoint is left as it was"
+            )
+
+
+def check_finite_parameters(agent: Agent, update: int, frames: int) -> None:
+    """Nothing non-finite is checkpointed: an optimizer step can make the weights non-finite
+    while the loss that led to it was finite (``check_finite`` sees the loss before the step)."""
+    for name, value in agent.loss.named_parameters():
+        if not torch.isfinite(value).all():
+            raise FloatingPointError(
+                f"non-finite parameter {name} at update {update} (frame {frames}); the run "
+                "stops here and its last checkpoint is left as it was"
             )
 
 

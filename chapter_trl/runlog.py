@@ -104,38 +104,74 @@ class RunLogger:
         atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2) + "\n")
 
     def plot(self, title: str, threshold: float | None = None) -> Path:
-        """learning_curve.png: train return per episode, eval mean with a std band."""
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(7, 4))
-        if train := self.history.get("train/episode_return"):
-            x, y = zip(*train)
-            ax.plot(x, y, lw=0.8, alpha=0.5, label="train episode return")
-        if ev := self.history.get("eval/mean_return"):
-            x, mean = zip(*ev)
-            std = [s for _, s in self.history["eval/std_return"]]
-            ax.plot(x, mean, marker="o", ms=3, label="eval mean (greedy)")
-            ax.fill_between(
-                x, [m - s for m, s in zip(mean, std)], [m + s for m, s in zip(mean, std)], alpha=0.2
-            )
-        if threshold is not None:
-            ax.axhline(threshold, color="k", ls="--", lw=0.8, label=f"threshold {threshold:g}")
-        ax.set_xlabel("training episode")
-        ax.set_ylabel("return")
-        ax.set_title(title)
-        ax.legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        path = self.run_dir / "learning_curve.png"
-        tmp = path.with_name("learning_curve.tmp.png")
-        fig.savefig(tmp, dpi=100)
-        plt.close(fig)
-        os.replace(tmp, path)
-        return path
+        """learning_curve.png from the curves this logger kept."""
+        return plot_learning_curve(self.history, self.run_dir, title, threshold)
 
     def close(self) -> None:
         for logger in self.loggers:
             if hasattr(logger, "experiment") and hasattr(logger.experiment, "finish"):
                 logger.experiment.finish()
+
+
+def history_from_csvs(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """The curves a run logged, read back from its CSVs (``logs/scalars/<name>.csv``)."""
+    history = {}
+    scalars = Path(run_dir) / "logs" / "scalars"
+    for path in sorted(scalars.rglob("*.csv")):
+        rows = [line.split(",") for line in path.read_text().splitlines() if line.count(",") == 1]
+        name = str(path.relative_to(scalars).with_suffix(""))
+        history[name] = [(int(float(step)), float(value)) for step, value in rows]
+    return history
+
+
+def plot_learning_curve(history: dict, run_dir: Path, title: str, threshold=None) -> Path:
+    """learning_curve.png: train return per episode, eval mean with a std band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if train := history.get("train/episode_return"):
+        x, y = zip(*train)
+        ax.plot(x, y, lw=0.8, alpha=0.5, label="train episode return")
+    if ev := history.get("eval/mean_return"):
+        x, mean = zip(*ev)
+        std = [s for _, s in history["eval/std_return"]]
+        ax.plot(x, mean, marker="o", ms=3, label="eval mean (greedy)")
+        ax.fill_between(
+            x, [m - s for m, s in zip(mean, std)], [m + s for m, s in zip(mean, std)], alpha=0.2
+        )
+    if threshold is not None:
+        ax.axhline(threshold, color="k", ls="--", lw=0.8, label=f"threshold {threshold:g}")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("return")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    path = Path(run_dir) / "learning_curve.png"
+    tmp = path.with_name("learning_curve.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def replot(run_dir: Path) -> Path:
+    """A finished run's learning_curve.png again, from its CSVs and summary (the plots of
+    committed study runs are not committed; this makes them)."""
+    summary = json.loads((Path(run_dir) / "summary.json").read_text())
+    title = f"{summary['task']} {summary['strategy']} seed {summary['seed']}"
+    return plot_learning_curve(history_from_csvs(run_dir), run_dir, title, summary["threshold"])
+
+
+def main(argv=None) -> None:
+    """``python -m chapter_trl.runlog RUN_FOLDER...``: redraw each run's learning curve."""
+    import sys
+
+    for folder in argv if argv is not None else sys.argv[1:]:
+        print(replot(Path(folder)))
+
+
+if __name__ == "__main__":
+    main()

@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from chapter_trl.checkpoint import POINTER, remove_checkpoints
 from chapter_trl.config import ConfigError, flatten, is_unset, load_config, override_value
 from chapter_trl.replay import STRATEGIES, parse_strategy
-from chapter_trl.runlog import atomic_write_text
+from chapter_trl.runlog import atomic_write_text, replot
 
 # recipe name -> (module with make_agent, action kind)
 RECIPES = {
@@ -140,6 +140,8 @@ def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
         if finished(run_dir):
             if not cfg.checkpoint.keep_final:  # a kill between summary and clean-up left it
                 remove_checkpoints(run_dir)
+            if not (run_dir / "learning_curve.png").exists():  # not committed, or never drawn
+                replot(run_dir)
             return f"{job}: finished earlier, skipped ({run_dir})"
         resumed = ""
         if (run_dir / POINTER).exists():

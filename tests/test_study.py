@@ -305,3 +305,18 @@ fcntl.flock(f, fcntl.LOCK_EX)
 print("locked", flush=True)
 time.sleep(60)
 """
+
+
+def test_a_finished_run_without_its_plot_gets_it_on_the_next_pass(tmp_path):
+    """Summary last: a folder with summary.json holds a whole run; a plot that is missing
+    (per-run plots are not committed, or a kill came between) is drawn again from the CSVs."""
+    study = study_config("smoke", [f"study.dir={tmp_path}"]).study
+    first = run_job(study, "CartPole-v1", "baseline", 0)
+    run_dir = Path(first.rsplit("(", 1)[1].rstrip(")"))
+    plot = run_dir / "learning_curve.png"
+    assert "done" in first and plot.exists()
+    drawn = plot.read_bytes()
+    plot.unlink()
+    assert "finished earlier, skipped" in run_job(study, "CartPole-v1", "baseline", 0)
+    assert plot.exists() and plot.stat().st_size > 0
+    assert abs(len(plot.read_bytes()) - len(drawn)) < 0.05 * len(drawn)  # the same curve
