@@ -232,6 +232,14 @@ def validate(cfg: DictConfig, action: str) -> None:
         cfg.eval.every_episodes,
         "a positive integer",
     )
+    every_frames, batch = cfg.eval.get("every_frames"), cfg.collector.frames_per_batch
+    _require(
+        every_frames is None or (every_frames > 0 and every_frames % batch == 0),
+        "eval.every_frames",
+        every_frames,
+        f"null or a positive multiple of collector.frames_per_batch={batch} (evals run between "
+        "batches)",
+    )
     _require(
         cfg.logger.wandb.mode in WANDB_MODES,
         "logger.wandb.mode",

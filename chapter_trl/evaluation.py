@@ -34,6 +34,30 @@ class EvalResult:
         return float(self.successes.mean() if metric == "success" else self.returns.mean())
 
 
+@dataclass(frozen=True)
+class EvalSchedule:
+    """When the loop evaluates: every ``every_episodes`` training episodes, or every
+    ``every_frames`` env steps where that is set (tasks whose episodes are long, so that the
+    spacing resolves the seeds' spread of steps to convergence). Checked after each collected
+    batch; a point is in the schedule's unit (episodes, or frames)."""
+
+    every_episodes: int
+    every_frames: int | None = None
+
+    @property
+    def first(self) -> int:
+        return self.every_frames or self.every_episodes
+
+    def due(self, next_at: int, episodes: int, frames: int) -> bool:
+        return (frames if self.every_frames else episodes) >= next_at
+
+    def after(self, episodes: int, frames: int) -> int:
+        """The next point after an eval at ``episodes`` / ``frames``."""
+        if self.every_frames:
+            return (frames // self.every_frames + 1) * self.every_frames
+        return (episodes // self.every_episodes + 1) * self.every_episodes
+
+
 class Evaluator:
     """Runs the greedy policy for whole episodes on its own envs, in lock-step.
 

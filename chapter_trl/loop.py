@@ -24,7 +24,7 @@ from chapter_trl.checkpoint import read_checkpoint, remove_checkpoints, write_ch
 from chapter_trl.collector import NOT_STORED, EnvCollector
 from chapter_trl.config import build_component, to_yaml, validate
 from chapter_trl.envs import make_env, make_gym_env
-from chapter_trl.evaluation import Convergence, Evaluator
+from chapter_trl.evaluation import Convergence, EvalSchedule, Evaluator
 from chapter_trl.machine import cpu_info
 from chapter_trl.replay import (
     batch_metrics,
@@ -100,7 +100,7 @@ class Progress:
     frames: int = 0
     episodes: int = 0
     update_credit: float = 0.0
-    next_eval: int = 0
+    next_eval: int = 0  # in episodes, or frames with eval.every_frames
     last_eval: float = float("nan")
     last_metrics: dict = field(default_factory=dict)
     next_checkpoint: int = 0
@@ -155,7 +155,8 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
         seed=cfg.seed,
         device=cfg.device,
     )
-    p = Progress(next_eval=cfg.eval.every_episodes, next_checkpoint=cfg.checkpoint.every_frames)
+    schedule = EvalSchedule(cfg.eval.every_episodes, cfg.eval.get("every_frames"))
+    p = Progress(next_eval=schedule.first, next_checkpoint=cfg.checkpoint.every_frames)
     if saved is not None:
         p = restore(saved, saved_dir, rb, agent, evaluator, convergence, collector)
 
@@ -202,10 +203,9 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
                     p.frames,
                 )
 
-        # 3. evaluate every eval.every_episodes training episodes
-        if p.episodes >= p.next_eval:
-            every = cfg.eval.every_episodes
-            p.next_eval = (p.episodes // every + 1) * every
+        # 3. evaluate every eval.every_episodes training episodes (or eval.every_frames)
+        if schedule.due(p.next_eval, p.episodes, p.frames):
+            p.next_eval = schedule.after(p.episodes, p.frames)
             p.last_eval, p.last_metrics = evaluate(
                 evaluator, convergence, log, cfg, p.episodes, p.frames
             )

@@ -161,10 +161,11 @@ def load_run(folder: Path, cell: str, strategy: str, seed: int) -> Run:
     summary = json.loads((folder / "summary.json").read_text())
     cfg = OmegaConf.load(folder / "config.yaml")
     metric = "success_rate" if summary["metric"] == "success" else "mean_return"
-    steps, frames = read_scalar(folder, "eval/frames")
-    eval_steps, scores = read_scalar(folder, f"eval/{metric}")
-    by_episode = dict(zip(steps.tolist(), frames.tolist()))
-    keep = [i for i, e in enumerate(eval_steps.tolist()) if e in by_episode]
+    # the i-th eval's frames and score: both are logged by one call, a row each (paired by
+    # order, not by step: with eval.every_frames two evals can share an episode count)
+    _, frames = read_scalar(folder, "eval/frames")
+    _, scores = read_scalar(folder, f"eval/{metric}")
+    n = min(len(frames), len(scores))
     _, lengths = read_scalar(folder, "train/episode_length")
     _, returns = read_scalar(folder, "train/episode_return")
     warmup = int(cfg.collector.init_random_frames)
@@ -178,8 +179,8 @@ def load_run(folder: Path, cell: str, strategy: str, seed: int) -> Run:
         summary=summary,
         budget=int(cfg.total_frames),
         warmup=warmup,
-        eval_frames=np.array([by_episode[eval_steps[i]] for i in keep]),
-        eval_scores=scores[keep],
+        eval_frames=frames[:n],
+        eval_scores=scores[:n],
         random_returns=random_returns,
     )
 
@@ -294,6 +295,8 @@ def final_scores(runs, randoms: dict[str, float | None]) -> dict:
 
 
 def _fmt(value: float) -> str:
+    if math.isnan(value):
+        return "n/a"
     return f"{value:,.0f}" if abs(value) >= 100 or value == int(value) else f"{value:.3g}"
 
 
@@ -522,6 +525,52 @@ EFFECT_HEADER = (
     "P(with > without), score | P(with > without), final score "
     "| steps to convergence, with / without | steps to stable convergence, with / without"
 )
+
+
+def resolution_table(design: Design, runs, scores) -> str:
+    """Per cell, whether it can tell strategies apart: the eval spacing (median env steps
+    between evals), the spread of steps to convergence across its runs (interquartile range)
+    and their ratio (above 1/5 the cell partly measures its eval grid), and Kruskal-Wallis
+    p-values for "the strategies differ" on the normalised score and on steps to convergence."""
+    lines = [
+        "| cell | runs | eval spacing (env steps) | steps to convergence, IQR | spacing / IQR "
+        "| Kruskal-Wallis p, score | Kruskal-Wallis p, steps |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for cell, spec in design.cells.items():
+        cell_runs = [r for (c, _, _), r in sorted(runs.items()) if c == cell]
+        if not cell_runs:
+            continue
+        gaps = np.concatenate([np.diff(r.eval_frames) for r in cell_runs])
+        spacing = float(np.median(gaps)) if len(gaps) else float("nan")
+        steps = np.array([r.to_convergence("steps")[0] for r in cell_runs])
+        iqr = float(np.subtract(*np.percentile(steps, [75, 25])))
+        ratio = spacing / iqr if iqr > 0 else float("inf")
+
+        strategies = spec["strategies"]
+        score_p = _kruskal_p(
+            cell_runs, strategies, lambda r: scores.get((r.cell, r.strategy, r.seed))
+        )
+        steps_p = _kruskal_p(cell_runs, strategies, lambda r: r.to_convergence("steps")[0])
+        flag = " (coarse)" if ratio > 0.2 else ""
+        lines.append(
+            f"| {cell} | {len(cell_runs)} | {_fmt(spacing)} | {_fmt(iqr)} | {ratio:.2f}{flag} "
+            f"| {score_p} | {steps_p} |"
+        )
+    return "\n".join(lines)
+
+
+def _kruskal_p(cell_runs, strategies, value) -> str:
+    """Kruskal-Wallis p-value over the strategies with 2+ runs; n/a when fewer than 2 such, or
+    every value is the same."""
+    from scipy.stats import kruskal
+
+    groups = [[value(r) for r in cell_runs if r.strategy == s] for s in strategies]
+    groups = [[x for x in g if x is not None] for g in groups]
+    groups = [g for g in groups if len(g) >= 2]
+    if len(groups) < 2 or len({x for g in groups for x in g}) < 2:
+        return "n/a"
+    return f"{kruskal(*groups).pvalue:.2g}"
 
 
 def technique_effects(design: Design, runs, scores, finals=None) -> str:
@@ -938,6 +987,15 @@ def write_report(
             f"{c} {v:.1f}" if v is not None else f"{c} (no run yet)" for c, v in randoms.items()
         )
         + ".",
+        "",
+        "## Can each cell tell strategies apart?",
+        "",
+        "Eval spacing against the spread of steps to convergence over the cell's runs: where the "
+        "spacing is above a fifth of the spread (coarse), steps to convergence partly measure "
+        "the eval grid. Kruskal-Wallis tests whether the cell's strategies differ at all (small p: "
+        "they do), on the normalised score and on steps to convergence.",
+        "",
+        resolution_table(design, runs, scores),
         "",
         "## Per technique",
         "",

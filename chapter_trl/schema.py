@@ -49,6 +49,7 @@ class Replay:
 @dataclass
 class Eval:
     every_episodes: int = MISSING
+    every_frames: int | None = MISSING
     episodes: int = MISSING
     confirm_episodes: int = MISSING
 

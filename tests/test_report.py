@@ -392,3 +392,38 @@ def test_per_cell_effects_name_the_cell_where_a_technique_hurts(tmp_path):
     assert harms == ["C on B (`baseline` -> `c`)"]
     text = write_report(tmp_path, seed_table=None).read_text()
     assert "Where the technique hurts" in text and "C on B" in text
+
+
+def test_resolution_table_flags_a_coarse_eval_grid_and_tests_strategies_differ(tmp_path):
+    """Cell A's evals every 400 steps against convergence spread over 100-900: coarse; its two
+    strategies converge apart (Kruskal-Wallis p small). Cell B: fine grid, strategies alike."""
+    from chapter_trl.report import resolution_table
+
+    cells = {
+        name: {
+            "recipe": "dqn",
+            "task": name,
+            "strategies": ["baseline", "c"],
+            "seeds": 5,
+            "overrides": [],
+        }
+        for name in ("A", "B")
+    }
+    OmegaConf.save(OmegaConf.create({"name": "res", "cells": cells}), tmp_path / "study.yaml")
+    for seed in range(5):
+        for strategy, at in (("baseline", 100 + 10 * seed), ("c", 800 + 10 * seed)):
+            coarse = [(400, 0.5 if strategy == "c" else 1.0), (800, 1.0)]
+            write_run(tmp_path, "A", strategy, seed, converged_at=at, eval_curve=coarse)
+            fine = [(f, 1.0) for f in range(10, 1000, 10)]
+            write_run(tmp_path, "B", strategy, seed, converged_at=100 + 100 * seed, eval_curve=fine)
+    design = load_design(tmp_path)
+    runs, _ = load_runs(tmp_path, design)
+    scores, _ = normalised_scores(design, runs)
+    rows = {
+        r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]]
+        for r in resolution_table(design, runs, scores).splitlines()[2:]
+    }
+    assert rows["A"][1] == "400" and rows["A"][3].endswith("(coarse)")
+    assert float(rows["A"][5]) < 0.05  # steps: 100-140 against 800-840
+    assert rows["B"][1] == "10" and "coarse" not in rows["B"][3]
+    assert float(rows["B"][5]) > 0.5  # the same steps for both strategies

@@ -92,3 +92,30 @@ def test_evaluator_runs_whole_greedy_episodes(dqn_cfg):
     assert np.all(result.returns == -200.0)
     assert set(result.metrics()) == {"eval/mean_return", "eval/std_return"}
     assert torch.get_num_threads() == 1
+
+
+def test_eval_every_frames_evaluates_on_an_env_step_grid(dqn_cfg, tmp_path):
+    """eval.every_frames: an eval after the first batch at or past each multiple, whatever the
+    episodes (MountainCar's run 200 steps: evals every 320 steps fall inside them)."""
+    cfg = dqn_cfg(
+        "total_frames=1600",
+        "collector.init_random_frames=400",
+        "eval.every_frames=320",
+        "eval.episodes=2",
+        "task=MountainCar-v0",
+    )
+    train(cfg, make_agent, action="discrete")
+    scalars = tmp_path / "run" / "logs" / "scalars" / "eval"
+    frames = [float(r[1]) for r in _rows(scalars / "frames.csv")]
+    assert frames == [320.0, 640.0, 960.0, 1280.0, 1600.0]
+    assert len(_rows(scalars / "mean_return.csv")) == 5
+
+
+def test_eval_every_frames_must_fit_the_batches(dqn_cfg):
+    import pytest
+
+    from chapter_trl.config import ConfigError
+
+    cfg = dqn_cfg("eval.every_frames=100")  # frames_per_batch 16
+    with pytest.raises(ConfigError, match=r"eval.every_frames=100.*multiple of collector"):
+        train(cfg, make_agent, action="discrete")

@@ -72,13 +72,19 @@ def test_paper_study_cells_and_budgets():
     for goal_cell in ("MountainCar-v0-goal", "LunarLander-v3-goal", "BitFlip-20"):
         assert len(study[goal_cell].strategies) == 8
     assert study["Pendulum-v1-goal"].recipe == study["FetchReach-v4"].recipe == "ddpg"
-    assert all(c.seeds == 5 for c in study.values())
+    slow = ("MountainCar-v0-goal", "LunarLander-v3-goal")
+    assert {name: c.seeds for name, c in study.items()} == {
+        name: 5 if name in slow else 10 for name in study
+    }
+    for ddpg in ("Pendulum-v1-goal", "FetchReach-v4"):  # the same arithmetic on every CPU
+        assert "loss.matmul_precision=float32" in study[ddpg].overrides
 
 
 def test_jobs_outside_the_study_and_unknown_cells():
     study = study_config("paper").study
     assert "not in the study" in run_job(study, "CartPole-v1", "h", 0)
-    assert "not in the study" in run_job(study, "CartPole-v1", "c", 5)
+    assert "not in the study" in run_job(study, "CartPole-v1", "c", 10)
+    assert "not in the study" in run_job(study, "MountainCar-v0-goal", "c", 5)
     with pytest.raises(ConfigError, match="cell='Nope'.*CartPole-v1"):
         run_job(study, "Nope", "c", 0)
 

@@ -39,6 +39,7 @@ replay:
 
 eval:
   every_episodes: 10
+  every_frames: null    # or evaluate every this many env steps (long episodes); a multiple of collector.frames_per_batch
   episodes: 20
   confirm_episodes: 100
 

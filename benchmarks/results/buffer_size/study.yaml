@@ -12,7 +12,7 @@ cells:
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
-    - total_frames=50000
+    - total_frames=200000
     - replay.capacity=1000
   CartPole-v1-cap1e4:
     recipe: dqn
@@ -26,7 +26,7 @@ cells:
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
-    - total_frames=50000
+    - total_frames=200000
     - replay.capacity=10000
   CartPole-v1-cap1e5:
     recipe: dqn
@@ -40,7 +40,7 @@ cells:
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
-    - total_frames=50000
+    - total_frames=200000
     - replay.capacity=100000
   CartPole-v1-cap1e6:
     recipe: dqn
@@ -54,7 +54,7 @@ cells:
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
-    - total_frames=50000
+    - total_frames=200000
     - replay.capacity=1000000
   LunarLander-v3-cap1e3:
     recipe: dqn
@@ -62,13 +62,13 @@ cells:
     strategies:
     - baseline
     - c
-    seeds: 5
+    seeds: 3
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
-    - total_frames=100000
+    - total_frames=300000
     - replay.capacity=1000
   LunarLander-v3-cap1e4:
     recipe: dqn
@@ -76,13 +76,13 @@ cells:
     strategies:
     - baseline
     - c
-    seeds: 5
+    seeds: 3
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
-    - total_frames=100000
+    - total_frames=300000
     - replay.capacity=10000
   LunarLander-v3-cap1e5:
     recipe: dqn
@@ -90,13 +90,13 @@ cells:
     strategies:
     - baseline
     - c
-    seeds: 5
+    seeds: 3
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
-    - total_frames=100000
+    - total_frames=300000
     - replay.capacity=100000
   LunarLander-v3-cap1e6:
     recipe: dqn
@@ -104,11 +104,11 @@ cells:
     strategies:
     - baseline
     - c
-    seeds: 5
+    seeds: 3
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
-    - total_frames=100000
+    - total_frames=300000
     - replay.capacity=1000000

@@ -8,7 +8,7 @@ cells:
     - c
     - p
     - cp
-    seeds: 5
+    seeds: 10
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
@@ -23,7 +23,7 @@ cells:
     - c
     - p
     - cp
-    seeds: 5
+    seeds: 10
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
@@ -42,7 +42,7 @@ cells:
     - ch
     - ph
     - chp
-    seeds: 5
+    seeds: 10
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
@@ -87,13 +87,15 @@ cells:
     - ch
     - ph
     - chp
-    seeds: 5
+    seeds: 10
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
     - total_frames=20000
+    - eval.every_frames=400
+    - loss.matmul_precision=float32
   FetchReach-v4:
     recipe: ddpg
     task: FetchReach-v4
@@ -106,13 +108,15 @@ cells:
     - ch
     - ph
     - chp
-    seeds: 5
+    seeds: 10
     overrides:
     - stop_on_convergence=false
     - logger.progress=false
     - checkpoint.every_frames=10000
     - checkpoint.keep_final=false
     - total_frames=10000
+    - eval.every_frames=96
+    - loss.matmul_precision=float32
   LunarLander-v3-goal:
     recipe: dqn
     task: LunarLander-v3-goal

@@ -1,5 +1,6 @@
 # @package _global_
-# The seed paper's question (which replay strategy learns fastest) with 5 seeds a cell: every
+# The seed paper's question (which replay strategy learns fastest) with 10 seeds a cell where
+# runs are cheap and 5 where not (MountainCar-v0-goal, LunarLander-v3-goal): every
 # strategy gets the same budget per task, at or near rl-baselines3-zoo's step counts
 # (shared/reference/anchors.csv), and runs it in full (stop_on_convergence=false) so that every
 # run has a whole learning curve; convergence is still recorded when it happens.
@@ -7,7 +8,7 @@
 study:
   name: paper
   dir: benchmarks/results/paper
-  seeds: 5
+  seeds: 10
   run:                            # every run of the study
     stop_on_convergence: false
     logger: {progress: false}
@@ -34,20 +35,26 @@ study:
         eval.every_episodes: 50
     MountainCar-v0-goal:          # scored at the eval goal on MountainCar-v0's threshold (-110)
       recipe: dqn
+      seeds: 5
       overrides: {total_frames: 120_000}
+    # DDPG cells: float32 matmuls pinned (auto picks bfloat16 on CPUs with AMX only, which
+    # would make a cell's runs differ by the machine they ran on)
     Pendulum-v1-goal:             # scored at the eval goal: Pendulum's own reward
       recipe: ddpg
-      overrides: {total_frames: 20_000}
+      # evals every 2 episodes: every 10 (2,000 steps) was the seeds' whole spread of steps
+      overrides: {total_frames: 20_000, eval.every_frames: 400, loss.matmul_precision: float32}
     FetchReach-v4:                # the robotics extra; chapter_trl/tuned/ddpg/FetchReach-v4.yaml
       recipe: ddpg
-      overrides: {total_frames: 10_000}
+      # evals every ~2 episodes: every 10 (500 steps) could not tell the H variants apart
+      overrides: {total_frames: 10_000, eval.every_frames: 96, loss.matmul_precision: float32}
     LunarLander-v3-goal:          # the slowest cell: last in each seed's round
       recipe: dqn
+      seeds: 5
       overrides: {total_frames: 100_000}
 
 hydra:
   sweeper:
     params:                       # the first varies slowest: every cell gets seed 0 before seed 1
-      seed: range(5)
+      seed: range(10)
       cell: CartPole-v1,Acrobot-v1,BitFlip-20,MountainCar-v0-goal,Pendulum-v1-goal,FetchReach-v4,LunarLander-v3-goal
       strategy: baseline,c,p,h,cp,ch,ph,chp
