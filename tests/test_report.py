@@ -359,22 +359,19 @@ def test_final_score_averages_the_last_tenth_of_the_evals():
     assert run.final_score() == pytest.approx((19 + 20) / 2)
 
 
+def _two_cell_design(root, name):
+    """study.yaml of cells A and B, each with baseline and c, 5 seeds."""
+    cell = {"recipe": "dqn", "strategies": ["baseline", "c"], "seeds": 5, "overrides": []}
+    cells = {c: {**cell, "task": c} for c in ("A", "B")}
+    OmegaConf.save(OmegaConf.create({"name": name, "cells": cells}), root / "study.yaml")
+
+
 def test_per_cell_effects_name_the_cell_where_a_technique_hurts(tmp_path):
     """Cell A: c helps in every seed; cell B: c hurts in every seed. The aggregate over both says
     little; the per-cell table says which cell is which."""
     from chapter_trl.report import cell_effects, final_scores
 
-    cells = {
-        name: {
-            "recipe": "dqn",
-            "task": name,
-            "strategies": ["baseline", "c"],
-            "seeds": 5,
-            "overrides": [],
-        }
-        for name in ("A", "B")
-    }
-    OmegaConf.save(OmegaConf.create({"name": "harm", "cells": cells}), tmp_path / "study.yaml")
+    _two_cell_design(tmp_path, "harm")
     fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 1.0)]
     for seed in range(5):
         jitter = [(f + seed, v) for f, v in fast]
@@ -399,17 +396,7 @@ def test_resolution_table_flags_a_coarse_eval_grid_and_tests_strategies_differ(t
     strategies converge apart (Kruskal-Wallis p small). Cell B: fine grid, strategies alike."""
     from chapter_trl.report import resolution_table
 
-    cells = {
-        name: {
-            "recipe": "dqn",
-            "task": name,
-            "strategies": ["baseline", "c"],
-            "seeds": 5,
-            "overrides": [],
-        }
-        for name in ("A", "B")
-    }
-    OmegaConf.save(OmegaConf.create({"name": "res", "cells": cells}), tmp_path / "study.yaml")
+    _two_cell_design(tmp_path, "res")
     for seed in range(5):
         for strategy, at in (("baseline", 100 + 10 * seed), ("c", 800 + 10 * seed)):
             coarse = [(400, 0.5 if strategy == "c" else 1.0), (800, 1.0)]
