@@ -37,7 +37,7 @@ NOT_STORED = ("is_init", ("next", "episode_reward"), ("next", "step_count"))
 
 
 class EnvCollector:
-    """Iterate to get batches until ``total_frames`` (rounded up to whole batches) are collected.
+    """Iterate to get batches until ``total_frames`` are collected (the last batch shorter).
 
     ``policy`` reads the observation keys of a ``[n_envs]`` TensorDict (on ``device``) and writes
     ``"action"``; it runs under ``torch.inference_mode``. For the first ``init_random_frames``
@@ -89,8 +89,10 @@ class EnvCollector:
             yield self.collect()
 
     def collect(self) -> TensorDict:
-        """One batch of ``frames_per_batch`` frames."""
-        T, n = self.steps, self.n_envs
+        """One batch of ``frames_per_batch`` frames (the last one shorter, so that exactly
+        ``total_frames`` are collected when it is a multiple of ``n_envs``)."""
+        n = self.n_envs
+        T = max(1, min(self.steps, (self.total_frames - self.frames) // n))
         obs = {k: np.empty((T, n, *s), d) for k, (s, d) in self._obs_spec.items()}
         nxt = {k: np.empty((T, n, *s), d) for k, (s, d) in self._obs_spec.items()}
         reward = np.empty((T, n, 1), np.float32)

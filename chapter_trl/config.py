@@ -16,6 +16,7 @@ CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # shipped in the wheel, b
 
 
 MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
+LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")  # TorchRL's distance_loss
 
 
 class ConfigError(ValueError):
@@ -143,7 +144,12 @@ def validate(cfg: DictConfig, action: str) -> None:
     """Raise ConfigError for the first bad value; ``action`` is the algorithm's action kind.
     Types were checked when the config was composed (``chapter_trl/schema.py``)."""
     task = get_task(cfg.task)  # unknown task -> ValueError listing the known ones
-    _require(cfg.seed >= 0, "seed", cfg.seed, "an integer >= 0 (numpy seeds are unsigned)")
+    _require(
+        0 <= cfg.seed < 2**32 - 10_000,  # the evaluator's seed is seed + 10,000
+        "seed",
+        cfg.seed,
+        f"an integer >= 0 and < {2**32 - 10_000} (numpy seeds are unsigned 32-bit)",
+    )
     _require(cfg.num_threads >= 1, "num_threads", cfg.num_threads, "an integer >= 1")
     _check_device(cfg.device)
     _require(
@@ -168,16 +174,39 @@ def validate(cfg: DictConfig, action: str) -> None:
         f"a multiple of collector.n_envs={n_envs}",
     )
     _require(
-        cfg.collector.init_random_frames >= 0,
+        0 <= cfg.collector.init_random_frames < cfg.total_frames,
         "collector.init_random_frames",
         cfg.collector.init_random_frames,
-        ">= 0",
+        f">= 0 and < total_frames={cfg.total_frames} (else the run makes no update)",
+    )
+    _require(
+        cfg.collector.frames_per_batch <= cfg.total_frames,
+        "collector.frames_per_batch",
+        cfg.collector.frames_per_batch,
+        f"<= total_frames={cfg.total_frames}",
+    )
+    _require(
+        cfg.total_frames % n_envs == 0,
+        "total_frames",
+        cfg.total_frames,
+        f"a multiple of collector.n_envs={n_envs} (the run collects exactly total_frames)",
     )
     _require(cfg.optim.utd > 0, "optim.utd", cfg.optim.utd, "> 0 (updates per collected frame)")
     for key in ("lr", "lr_actor", "lr_critic"):
         if key in cfg.optim:
             _require(cfg.optim[key] > 0, f"optim.{key}", cfg.optim[key], "> 0")
     _require(0 < cfg.loss.gamma <= 1, "loss.gamma", cfg.loss.gamma, "in (0, 1]")
+    _require(
+        cfg.loss.loss_function in LOSS_FUNCTIONS,
+        "loss.loss_function",
+        cfg.loss.loss_function,
+        f"one of {', '.join(LOSS_FUNCTIONS)}",
+    )
+    max_norm = cfg.optim.get("max_grad_norm")
+    _require(max_norm is None or max_norm > 0, "optim.max_grad_norm", max_norm, "null or > 0")
+    hidden = list(cfg.network.hidden)
+    _require(all(h >= 1 for h in hidden), "network.hidden", hidden, "layer widths >= 1")
+    _check_replay(cfg)
     precision = cfg.loss.matmul_precision
     _require(
         precision in MATMUL_PRECISIONS,
@@ -204,6 +233,12 @@ def validate(cfg: DictConfig, action: str) -> None:
     if cfg.target.type == "soft":
         _require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
     else:
+        _require(
+            "hard_every" in cfg.target,
+            "target.type",
+            cfg.target.type,
+            "'soft' for this recipe (it has no target.hard_every)",
+        )
         _require(cfg.target.hard_every >= 1, "target.hard_every", cfg.target.hard_every, ">= 1")
     if "eps_init" in cfg.get("exploration", {}):
         for key in ("eps_init", "eps_end"):
@@ -215,6 +250,8 @@ def validate(cfg: DictConfig, action: str) -> None:
             cfg.exploration.eps_end,
             f"<= exploration.eps_init={cfg.exploration.eps_init}",
         )
+    frames = cfg.exploration.get("annealing_frames")
+    _require(frames is None or frames >= 1, "exploration.annealing_frames", frames, ">= 1")
     if action == "continuous":
         from chapter_trl.algos.ddpg import ALGOS, NOISES
 
@@ -225,6 +262,8 @@ def validate(cfg: DictConfig, action: str) -> None:
             _require(x[key] >= 0, f"exploration.{key}", x[key], ">= 0")
         if cfg.algo == "td3":
             _require(cfg.td3.policy_delay >= 1, "td3.policy_delay", cfg.td3.policy_delay, ">= 1")
+            for key in ("policy_noise", "noise_clip"):
+                _require(cfg.td3[key] >= 0, f"td3.{key}", cfg.td3[key], ">= 0")
     _require(cfg.eval.episodes > 0, "eval.episodes", cfg.eval.episodes, "a positive integer")
     _require(
         cfg.eval.every_episodes > 0,
@@ -241,11 +280,51 @@ def validate(cfg: DictConfig, action: str) -> None:
         "batches)",
     )
     _require(
+        cfg.eval.confirm_episodes >= 1,
+        "eval.confirm_episodes",
+        cfg.eval.confirm_episodes,
+        "a positive integer (the confirmation run of a converged eval)",
+    )
+    _require(
+        cfg.logger.every_updates >= 1, "logger.every_updates", cfg.logger.every_updates, ">= 1"
+    )
+    _require(
+        cfg.checkpoint.every_frames >= 0,
+        "checkpoint.every_frames",
+        cfg.checkpoint.every_frames,
+        ">= 0 (0: only at the end)",
+    )
+    _require(
         cfg.logger.wandb.mode in WANDB_MODES,
         "logger.wandb.mode",
         cfg.logger.wandb.mode,
         f"one of {', '.join(WANDB_MODES)}",
     )
+
+
+def _check_replay(cfg: DictConfig) -> None:
+    """The replay keys whose meaning depends on the rest of the config (make_replay_buffer
+    checks the others): named as the user wrote them, before the loop scales n_latest by the
+    number of envs or reads beta_steps=0 as unset."""
+    from chapter_trl.replay import parse_strategy
+
+    r, n_envs = cfg.replay, cfg.collector.n_envs
+    letters = parse_strategy(r.strategy)
+    if "p" in letters:
+        _require(
+            r.beta_steps is None or r.beta_steps >= 1,
+            "replay.beta_steps",
+            r.beta_steps,
+            "null (anneal over the run's updates) or >= 1",
+        )
+    if "c" in letters:
+        _require(
+            r.n_latest >= 1 and r.n_latest * n_envs < r.batch_size,
+            "replay.n_latest",
+            r.n_latest,
+            f">= 1 with n_latest x collector.n_envs={n_envs} < replay.batch_size={r.batch_size} "
+            "(the newest of each env is forced into every batch)",
+        )
 
 
 def build_component(key: str, spec):

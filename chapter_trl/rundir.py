@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from datetime import datetime
 from pathlib import Path
 
@@ -43,7 +44,21 @@ def resolve_run_dir(cfg: DictConfig) -> tuple[Path, bool]:
     else:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")
         path = Path("runs") / f"{cfg.task}-{cfg.replay.strategy}-s{cfg.seed}-{stamp}"
+    _check_writable(path)
     return path, False
+
+
+def _check_writable(path: Path) -> None:
+    """A run folder that can be made and written, checked before the env and agent are built."""
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"run_dir={str(path)!r} is a file; run_dir must be a folder")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(
+            f"run_dir={str(path)!r} cannot be written ({parent} is not a writable folder)"
+        )
 
 
 def _refuse_changed_config(cfg: DictConfig, path: Path) -> None:

@@ -58,6 +58,11 @@ def cells(study: DictConfig) -> dict[str, Cell]:
     out = {}
     for name, spec in study.cells.items():
         key = f"study.cells.{name}"
+        if not isinstance(spec, DictConfig):
+            raise ConfigError(
+                f"{key}={spec!r} is not a cell; it must be a mapping of recipe, task, "
+                "strategies, seeds and overrides"
+            )
         recipe = spec.get("recipe", "dqn")
         if recipe not in RECIPES:
             raise ConfigError(

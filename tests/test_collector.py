@@ -180,3 +180,17 @@ def test_picklable_envs_are_not_restarted():
     d = collector()
     d.load_state_dict(c.state_dict())
     assert d.restarted == []
+
+
+def test_the_run_collects_exactly_total_frames(dqn_cfg):
+    """A budget that is not a multiple of frames_per_batch ends with a shorter batch (TorchRL's
+    collector, like ours before, rounds up to whole batches: 10 frames asked, 16 run)."""
+    from chapter_trl.algos.dqn import make_agent
+    from chapter_trl.loop import train
+
+    summary = train(
+        dqn_cfg("total_frames=1000", "collector.init_random_frames=400"),
+        make_agent,
+        action="discrete",
+    )
+    assert summary["frames"] == 1000 and summary["updates"] == (1000 - 400) // 2

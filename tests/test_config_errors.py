@@ -52,6 +52,52 @@ TABLE = [
     ("dqn", "seed=-1", "seed=-1", ">= 0"),
     ("dqn", "num_threads=0", "num_threads=0", ">= 1"),
     ("ddpg", "num_threads=-2", "num_threads=-2", ">= 1"),
+    # the hardening issue's list: accepted and silently wrong, or a raw error, before
+    ("dqn", "optim.max_grad_norm=-1", "optim.max_grad_norm=-1", "null or > 0"),
+    ("dqn", "exploration.annealing_frames=-5", "exploration.annealing_frames=-5", ">= 1"),
+    ("ddpg", "algo=td3 td3.noise_clip=-1", "td3.noise_clip=-1", ">= 0"),
+    ("ddpg", "algo=td3 td3.policy_noise=-0.1", "td3.policy_noise=-0.1", ">= 0"),
+    ("dqn", "network.hidden=[0]", "network.hidden=[0]", "widths >= 1"),
+    ("dqn", "network.hidden=[-4]", "network.hidden=[-4]", "widths >= 1"),
+    ("dqn", "checkpoint.every_frames=-16", "checkpoint.every_frames=-16", ">= 0"),
+    ("dqn", "logger.every_updates=-1", "logger.every_updates=-1", ">= 1"),
+    ("dqn", "logger.every_updates=0", "logger.every_updates=0", ">= 1"),
+    ("dqn", "eval.confirm_episodes=0", "eval.confirm_episodes=0", "positive"),
+    ("dqn", "replay.strategy=p replay.beta_steps=0", "replay.beta_steps=0", ">= 1"),
+    (
+        "dqn",
+        "total_frames=1000 collector.init_random_frames=1000",
+        "collector.init_random_frames=1000",
+        "< total_frames=1000",
+    ),
+    (
+        "dqn",
+        "total_frames=2000 collector.frames_per_batch=5000",
+        "collector.frames_per_batch=5000",
+        "<= total_frames=2000",
+    ),
+    (
+        "dqn",
+        "total_frames=10 collector.init_random_frames=0 collector.frames_per_batch=16",
+        "collector.frames_per_batch=16",
+        "<= total_frames=10",
+    ),
+    (
+        "dqn",
+        "total_frames=3001 collector.n_envs=2 collector.frames_per_batch=16",
+        "total_frames=3001",
+        "multiple of collector.n_envs=2",
+    ),
+    ("dqn", "seed=4294967296", "seed=4294967296", "unsigned 32-bit"),
+    ("dqn", "loss.loss_function=bogus", "loss.loss_function='bogus'", "l1, l2, smooth_l1"),
+    ("ddpg", "target.type=hard", "target.type='hard'", "'soft' for this recipe"),
+    (
+        "dqn",
+        "replay.strategy=c collector.n_envs=2 collector.frames_per_batch=16 replay.n_latest=40",
+        "replay.n_latest=40",
+        "collector.n_envs=2 < replay.batch_size=64",
+    ),
+    ("dqn", "eval.every_frames=100", "eval.every_frames=100", "multiple of collector"),
 ]
 if __import__("torch").cuda.is_available():
     TABLE = [t for t in TABLE if t[1] != "device=cuda"]
@@ -122,3 +168,24 @@ def test_a_run_from_before_a_key_existed_resumes_while_the_key_is_unset(dqn_cfg,
     _refuse_changed_config(cfg, folder)  # no error
     with pytest.raises(ConfigError, match=r"replay.prioritization: None -> 'rank'"):
         _refuse_changed_config(dqn_cfg("replay.prioritization=rank"), folder)
+
+
+def test_a_run_dir_that_cannot_be_a_folder_is_refused_before_anything_is_built(dqn_cfg, tmp_path):
+    a_file = tmp_path / "taken"
+    a_file.write_text("not a folder")
+    with pytest.raises(ValueError, match=r"run_dir='.*taken' is a file"):
+        train(dqn_cfg(f"run_dir={a_file}"), make_agent, action="discrete")
+    under_a_file = a_file / "run"
+    with pytest.raises(ValueError, match=r"run_dir='.*taken/run' cannot be written"):
+        train(dqn_cfg(f"run_dir={under_a_file}"), make_agent, action="discrete")
+
+
+def test_a_study_cell_that_is_not_a_mapping_is_named():
+    from omegaconf import OmegaConf
+
+    from chapter_trl.config import ConfigError
+    from chapter_trl.study import cells
+
+    study = OmegaConf.create({"name": "x", "seeds": 1, "cells": {"CartPole-v1": "dqn"}})
+    with pytest.raises(ConfigError, match=r"study.cells.CartPole-v1='dqn' is not a cell"):
+        cells(study)

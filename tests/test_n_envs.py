@@ -53,8 +53,8 @@ def test_n_envs_runs_the_same_frames_and_updates_and_counts_every_episode(dqn_cf
             f"run_dir={tmp_path / str(n)}",
         )
         runs[n] = train(cfg, make_agent, action="discrete")
-    assert runs[1]["frames"] == runs[4]["frames"] == 3008
-    assert runs[1]["updates"] == runs[4]["updates"] == (3008 - 512) // 2
+    assert runs[1]["frames"] == runs[4]["frames"] == 3000  # exactly the budget
+    assert runs[1]["updates"] == runs[4]["updates"] == (3000 - 512) // 2
     # CartPole episodes under a mostly random policy last ~20 steps: ~150 of them either way
     assert 0.5 < runs[4]["episodes"] / runs[1]["episodes"] < 2
 
