@@ -4,7 +4,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -68,23 +67,16 @@ def _assert_same_run(run_dir, reference):
     assert not differ, f"buffer contents differ in {differ}"
 
 
-@pytest.mark.parametrize("kill", ["mid-checkpoint-write", "at-a-random-time"])
+@pytest.mark.parametrize("kill", ["mid-checkpoint-write", "between-checkpoints"])
 def test_sigkill_then_resume_equals_an_uninterrupted_run(kill, tmp_path, uninterrupted):
     run_dir = tmp_path / "run"
     if kill == "mid-checkpoint-write":  # dies inside its 3rd checkpoint, before the rename
-        proc = subprocess.run(
-            [*RUN, "--kill-at-commit", "3", *BASE, f"run_dir={run_dir}"], cwd=REPO
-        )
-        assert proc.returncode == -signal.SIGKILL
-        assert json.loads((run_dir / "checkpoint.json").read_text())["frames"] == 1024
-    else:
-        proc = subprocess.Popen([*RUN, *BASE, f"run_dir={run_dir}"], cwd=REPO)
-        deadline = time.time() + 60
-        while not (run_dir / "checkpoint.json").exists() and time.time() < deadline:
-            time.sleep(0.05)
-        time.sleep(1.5)  # somewhere after the first checkpoint
-        proc.kill()
-        proc.wait()
+        hook, last_checkpoint = ["--kill-at-commit", "3"], 1024
+    else:  # dies after collecting frame 1,800, 264 frames past its last checkpoint
+        hook, last_checkpoint = ["--kill-at-frame", "1800"], 1536
+    proc = subprocess.run([*RUN, *hook, *BASE, f"run_dir={run_dir}"], cwd=REPO)
+    assert proc.returncode == -signal.SIGKILL
+    assert json.loads((run_dir / "checkpoint.json").read_text())["frames"] == last_checkpoint
     assert not (run_dir / "summary.json").exists()
     subprocess.run([*RUN, *BASE, f"run_dir={run_dir}", f"resume={run_dir}"], check=True, cwd=REPO)
     _assert_same_run(run_dir, uninterrupted)
@@ -92,14 +84,12 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(kill, tmp_path, uninter
 
 def test_sigterm_stops_cleanly_and_resume_continues_exactly(tmp_path, uninterrupted):
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen([*RUN, *BASE, f"run_dir={run_dir}"], cwd=REPO)
-    deadline = time.time() + 60
-    while not (run_dir / "checkpoint.json").exists() and time.time() < deadline:
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(60) == 0
+    proc = subprocess.run(
+        [*RUN, "--sigterm-at-frame", "1800", *BASE, f"run_dir={run_dir}"], cwd=REPO
+    )
+    assert proc.returncode == 0  # train returns: the loop took the signal
     stopped = json.loads((run_dir / "summary.json").read_text())
-    assert stopped["stopped_early"] and stopped["frames"] < 4000
+    assert stopped["stopped_early"] and stopped["frames"] == 1808  # the batch holding frame 1,800
     subprocess.run([*RUN, *BASE, f"run_dir={run_dir}", "resume=auto"], check=True, cwd=REPO)
     _assert_same_run(run_dir, uninterrupted)
     # the next 100 losses after the stop are the uninterrupted run's

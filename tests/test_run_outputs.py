@@ -45,7 +45,7 @@ def test_fresh_run_drops_the_rows_a_killed_attempt_left(dqn_cfg, tmp_path):
     stale = tmp_path / "run" / "logs" / "scalars" / "train" / "episode_return.csv"
     stale.parent.mkdir(parents=True)
     stale.write_text("1,-999.0\n2,-999.0\n")
-    cfg = dqn_cfg("total_frames=400", "collector.init_random_frames=400", "task=MountainCar-v0")
+    cfg = dqn_cfg("total_frames=416", "collector.init_random_frames=400", "task=MountainCar-v0")
     train(cfg, make_agent, action="discrete")
     assert _rows(stale) == [["1", "-200.0"], ["2", "-200.0"]]
 
@@ -91,7 +91,16 @@ def test_evaluator_runs_whole_greedy_episodes(dqn_cfg):
     # an untrained greedy policy never reaches the flag: every episode is cut at 200 steps
     assert np.all(result.returns == -200.0)
     assert set(result.metrics()) == {"eval/mean_return", "eval/std_return"}
-    assert torch.get_num_threads() == 1
+
+
+def test_the_run_uses_the_threads_its_config_names(dqn_cfg):
+    assert torch.get_num_threads() == 1  # conftest's default for every test
+    train(
+        dqn_cfg("num_threads=2", "total_frames=512", "collector.init_random_frames=496"),
+        make_agent,
+        action="discrete",
+    )
+    assert torch.get_num_threads() == 2
 
 
 def test_eval_every_frames_evaluates_on_an_env_step_grid(dqn_cfg, tmp_path):

@@ -30,14 +30,23 @@ def test_strategy_trains_dqn(strategy, n_envs, dqn_cfg, monkeypatch):
 
     monkeypatch.setattr("chapter_trl.loop.build_replay_buffer", spy)
     summary = train(cfg, make_agent, action="discrete")
-    assert summary["frames"] == 3008 and summary["updates"] == (3008 - 512) // 2
+    assert summary["frames"] == 3000 and summary["updates"] == (3000 - 512) // 2
     rb = built["rb"]
-    assert len(rb) == 3008
+    assert len(rb) == 3000
     if "p" in strategy:
         sampler = getattr(rb.sampler, "base", rb.sampler)
         tree = torch.tensor([sampler._sum_tree[i] for i in range(len(rb))])
         assert tree.unique().numel() > 100, "priorities did not change from their initial value"
         assert sampler.beta > 0.9  # annealed towards 1 over the run
-    if "h" in strategy:
-        assert rb.sample()["her_relabelled"].any()
-    assert get_task(task).goal == ("h" in strategy)
+    batch = rb.sample()
+    if "h" in strategy:  # relabelled rows carry their new goal's reward, recomputed
+        relabelled = batch["her_relabelled"]
+        assert relabelled.any()
+        goals = get_task(task).goal_functions
+        reward = goals.compute_reward(batch["next", "achieved_goal"], batch["desired_goal"], batch)
+        torch.testing.assert_close(
+            batch["next", "reward"][relabelled],
+            reward.reshape(batch["next", "reward"].shape)[relabelled],
+        )
+    else:
+        assert "her_relabelled" not in batch.keys()
