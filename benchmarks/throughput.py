@@ -250,7 +250,10 @@ def worker(spec: dict) -> None:
         out = measure_ours(run, spec["frames"], spec["n_envs"], extra + spec.get("extra", []))
     else:
         out = measure_peer(lib, name, run, spec["frames"], spec["n_envs"])
-    print(json.dumps({**spec, **out, "fps": out["frames"] / out["seconds"]}))
+    from chapter_trl.machine import cpu_info
+
+    row = {**spec, **out, "fps": out["frames"] / out["seconds"], "cpu": cpu_info()}
+    print(json.dumps(row | {"planned_frames": spec["frames"]}))
 
 
 # --- the sweep ----------------------------------------------------------------------------------
@@ -294,7 +297,11 @@ def worker_env(lib: str) -> dict:
 
 
 def key(m: dict) -> tuple:
-    return (m["round"], m["section"], m["lib"], m["n_envs"], m.get("variant"), m["frames"])
+    """A measurement's place in the sweep. Rows store the frames they ran (a run may collect
+    more than planned) beside the planned ones, and are keyed on the plan; a row from before
+    ``planned_frames`` was stored keys on what it ran, and so is measured again."""
+    frames = m.get("planned_frames", m["frames"])
+    return (m["round"], m["section"], m["lib"], m["n_envs"], m.get("variant"), frames)
 
 
 def available(lib: str) -> bool:

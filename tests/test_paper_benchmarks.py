@@ -43,3 +43,15 @@ def test_gridworld_storage_wraps_and_a_cer_run_completes_episodes():
     assert slots == [0, 1, 2, 0, 1] and len(storage) == 3
     row = cer_gridworld.run("c", 50, 0, grid=4, steps=300, batch=4)
     assert row["wrapped"] and row["episodes"] > 0
+
+
+def test_throughput_rerun_skips_a_row_that_ran_more_frames_than_planned():
+    """Our DQN row ran 20,224 frames of a planned 20,000 (whole batches); keyed on what it ran,
+    a rerun never found it and measured it alone against the peers' old rows."""
+    import throughput
+
+    plan = {"round": 0, "section": "dqn", "lib": "ours", "n_envs": 1, "frames": 20_000}
+    row = {**plan, "frames": 20_224, "planned_frames": 20_000, "fps": 1.0}
+    assert throughput.key(row) == throughput.key(plan)
+    old_row = {**plan, "frames": 20_224}  # written before planned_frames was stored
+    assert throughput.key(old_row) != throughput.key(plan)
