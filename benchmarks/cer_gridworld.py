@@ -39,6 +39,7 @@ import numpy as np
 import torch
 from results import Results, save_figure, spread
 
+from chapter_trl.plotting import pyplot
 from chapter_trl.replay.samplers import CombinedSampler, UniformSampler
 
 RESULTS = Path(__file__).parent / "results"
@@ -137,10 +138,7 @@ def table(rows: list[dict]) -> dict[str, dict[int, dict]]:
 
 
 def figure(rows: list[dict], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6, 4.2))
     for strategy, colour in zip(STRATEGIES, ("k", "tab:green")):

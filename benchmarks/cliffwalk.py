@@ -45,6 +45,7 @@ import torch
 from results import Results, save_figure, spread
 from tensordict import TensorDict
 
+from chapter_trl.plotting import pyplot
 from chapter_trl.replay import make_replay_buffer
 
 RESULTS = Path(__file__).parent / "results"
@@ -174,10 +175,7 @@ def _oracle(method, rows, agent, tol, max_updates) -> int | None:
 
 
 def figure(rows: list[dict], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6, 4.2))
     colours = {

@@ -111,7 +111,7 @@ def is_unset(key: str, value, config: dict | None = None) -> bool:
     letter = ONLY_WITH_LETTER.get(key)
     if letter is None or config is None:
         return False
-    from chapter_trl.replay import parse_strategy
+    from chapter_trl.strategies import parse_strategy
 
     return letter not in parse_strategy(config.get("replay.strategy", "baseline"))
 
@@ -306,7 +306,7 @@ def _check_replay(cfg: DictConfig) -> None:
     """The replay keys whose meaning depends on the rest of the config (make_replay_buffer
     checks the others): named as the user wrote them, before the loop scales n_latest by the
     number of envs or reads beta_steps=0 as unset."""
-    from chapter_trl.replay import parse_strategy
+    from chapter_trl.strategies import parse_strategy
 
     r, n_envs = cfg.replay, cfg.collector.n_envs
     letters = parse_strategy(r.strategy)

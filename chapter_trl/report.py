@@ -35,8 +35,9 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from chapter_trl.replay import STRATEGIES, parse_strategy
+from chapter_trl.plotting import pyplot
 from chapter_trl.runlog import atomic_write_text
+from chapter_trl.strategies import STRATEGIES, parse_strategy
 
 CI_LEVEL = 0.95
 BOOTSTRAP_REPS = 2000
@@ -365,10 +366,7 @@ def _curve(run: Run, grid: np.ndarray) -> np.ndarray:
 def plot_curves(design: Design, runs, fig_dir: Path) -> list[tuple[str, Path]]:
     """Per cell: eval score against env steps, mean and a band of one std across seeds, one
     panel a strategy plus an overlay of all."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     out = []
     for cell, spec in design.cells.items():
@@ -427,10 +425,7 @@ def plot_weight_diagnostics(design: Design, runs, fig_dir: Path) -> list[tuple[s
     """Per cell with P runs: the sampled batches' mean and smallest PER importance weight
     (``train/is_weight_mean``, ``train/is_weight_min``) against env steps, the median over seeds,
     log scale, so a collapse of the weights (and with them of the update) is seen at once."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     out = []
     for cell, spec in design.cells.items():
@@ -705,10 +700,7 @@ def aggregate(design: Design, runs, scores, fig_dir: Path) -> str:
 
 
 def _plot_profiles(score_dict, path: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from rliable import library as rly
 
     taus = np.linspace(-0.25, 1.25, 61)
@@ -740,10 +732,7 @@ def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
     by_task = {t: sorted(v) for t, v in by_task.items() if len(v) > 1}
     if not by_task:
         return ""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     out = ["## Buffer size", ""]
     fig, axes = plt.subplots(2, len(by_task), figsize=(4.5 * len(by_task), 6), squeeze=False)
@@ -802,10 +791,7 @@ def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
 def bitflip_figure(rows: list[dict], path: Path) -> Path:
     """The HER paper's Figure 1 from ``benchmarks/bitflip.py``'s results (one JSON object a
     run): success rate against n, DQN and DQN+HER, a dot per seed and a line through the means."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for i, (strategy, label) in enumerate((("baseline", "DQN"), ("h", "DQN+HER"))):

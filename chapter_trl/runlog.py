@@ -10,6 +10,8 @@ from pathlib import Path
 from omegaconf import OmegaConf
 from torchrl.record.loggers import CSVLogger
 
+from chapter_trl.plotting import pyplot
+
 WANDB_MODES = ("offline", "online", "disabled")
 
 
@@ -126,10 +128,7 @@ def history_from_csvs(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
 
 def plot_learning_curve(history: dict, run_dir: Path, title: str, threshold=None) -> Path:
     """learning_curve.png: train return per episode, eval mean with a std band."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(7, 4))
     if train := history.get("train/episode_return"):

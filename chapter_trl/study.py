@@ -29,8 +29,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.checkpoint import POINTER, remove_checkpoints
 from chapter_trl.config import ConfigError, flatten, is_unset, load_config, override_value
-from chapter_trl.replay import STRATEGIES, parse_strategy
 from chapter_trl.runlog import atomic_write_text, replot
+from chapter_trl.strategies import STRATEGIES, parse_strategy
 
 # recipe name -> (module with make_agent, action kind)
 RECIPES = {

@@ -231,3 +231,27 @@ def test_fused_adam_and_clip_match_torch_over_steps_and_a_reload():
             opt.load_state_dict(copy.deepcopy(ref_opt.state_dict()))  # as from a checkpoint
     for a, b in zip(ours.parameters(), ref.parameters()):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("recipe", ["dqn", "ddpg", "td3"])
+def test_a_lean_loss_refuses_an_estimator_it_does_not_mirror(recipe, dqn_cfg, ddpg_cfg):
+    """TorchRL's loss takes TD(1); the lean one, which computes TD(0) targets, refuses it
+    (it used to return another loss without a word)."""
+    from torchrl.objectives.utils import ValueEstimators
+
+    from chapter_trl.algos import ddpg, dqn
+    from chapter_trl.envs import make_env
+    from chapter_trl.tasks import get_task
+
+    make = dqn_cfg if recipe == "dqn" else ddpg_cfg
+    extra = [] if recipe == "dqn" else [f"algo={recipe}", "task=Pendulum-v1"]
+    algo = dqn if recipe == "dqn" else ddpg
+    for lean in (True, False):
+        cfg = make(f"loss.lean={str(lean).lower()}", *extra)
+        agent = algo.make_agent(cfg, make_env(get_task(cfg.task), 0))
+        if lean:
+            with pytest.raises(NotImplementedError, match="TD\\(0\\) value estimator only"):
+                agent.loss.make_value_estimator(ValueEstimators.TD1, gamma=0.9)
+            agent.loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)  # mirrored
+        else:
+            agent.loss.make_value_estimator(ValueEstimators.TD1, gamma=0.9)

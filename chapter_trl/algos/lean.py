@@ -24,7 +24,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.objectives import DDPGLoss, DQNLoss, HardUpdate, SoftUpdate, TD3Loss
-from torchrl.objectives.utils import distance_loss
+from torchrl.objectives.utils import ValueEstimators, distance_loss
 
 from chapter_trl.algos.base import ConcatMLP
 
@@ -112,13 +112,27 @@ def _target(loss, nxt: TensorDictBase, next_value: torch.Tensor) -> torch.Tensor
     return reward + loss.value_estimator.gamma * not_terminated * next_value
 
 
+class _MirrorsTD0:
+    """A lean loss computes TorchRL's TD(0) target (``_target``) whatever estimator the loss
+    holds: any other estimator is refused where it is set, instead of a silently different loss
+    (TD(1) on a lean DQN loss gave 129.7 where TorchRL's gave 18.2)."""
+
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        if value_type not in (None, ValueEstimators.TD0):
+            raise NotImplementedError(
+                f"{type(self).__name__} mirrors TorchRL's loss with the TD(0) value estimator "
+                f"only, not {value_type}; set loss.lean=false to use TorchRL's own loss"
+            )
+        return super().make_value_estimator(value_type, **hyperparams)
+
+
 def _weighted(loss, value: torch.Tensor, td: TensorDictBase) -> torch.Tensor:
     """``reduction="none"`` with PER weights, as TorchRL's ``_reduce_loss``: w_i * l_i."""
     weights = loss._maybe_get_priority_weight(td)
     return value if weights is None else value * weights.reshape(value.shape)
 
 
-class LeanDQNLoss(DQNLoss):
+class LeanDQNLoss(_MirrorsTD0, DQNLoss):
     """``DQNLoss`` (categorical actions, plain or double DQN) computed on tensors."""
 
     def __init__(self, *args, low_precision: torch.dtype | None = None, **kwargs):
@@ -176,7 +190,7 @@ class _LeanActorCritic:
         return self._critic_prepare(*_inputs(td, self._actor_keys), action)
 
 
-class LeanDDPGLoss(_LeanActorCritic, DDPGLoss):
+class LeanDDPGLoss(_MirrorsTD0, _LeanActorCritic, DDPGLoss):
     """``DDPGLoss`` computed on tensors; the actor term reads the critic without its gradients."""
 
     def __init__(self, *args, low_precision: torch.dtype | None = None, **kwargs):
@@ -214,7 +228,7 @@ class LeanDDPGLoss(_LeanActorCritic, DDPGLoss):
         )
 
 
-class LeanTD3Loss(_LeanActorCritic, TD3Loss):
+class LeanTD3Loss(_MirrorsTD0, _LeanActorCritic, TD3Loss):
     """``TD3Loss`` (twin critics, target policy smoothing) computed on tensors.
 
     The actor term is computed only on the updates that optimise it, every ``policy_delay``-th

@@ -15,13 +15,14 @@ sampling is O(batch) whatever the capacity.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.transforms import Compose, Transform
 
+from chapter_trl.envs.goals import GoalFunctions  # or any object with its two methods
 from chapter_trl.replay.buffer import ReplayBuffer
 
 GOAL = "desired_goal"
@@ -37,16 +38,6 @@ REQUIRED_KEYS = (
     ("next", "terminated"),
     ("next", "done"),
 )
-
-
-class GoalFunctions(Protocol):
-    """Vectorized goal functions of a goal task; ``td`` holds the transitions being relabelled."""
-
-    def compute_reward(self, achieved_goal, desired_goal, td: TensorDictBase) -> torch.Tensor:
-        """Reward for reaching ``achieved_goal`` (post-step) when aiming at ``desired_goal``."""
-
-    def compute_terminated(self, achieved_goal, desired_goal, td: TensorDictBase) -> torch.Tensor:
-        """Whether the step ends the episode under ``desired_goal``: bool [B, 1]."""
 
 
 def reward_and_terminated(goal_task, achieved_goal, desired_goal, td):
