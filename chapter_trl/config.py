@@ -144,6 +144,14 @@ def validate(cfg: DictConfig, action: str) -> None:
     """Raise ConfigError for the first bad value; ``action`` is the algorithm's action kind.
     Types were checked when the config was composed (``chapter_trl/schema.py``)."""
     task = get_task(cfg.task)  # unknown task -> ValueError listing the known ones
+    _check_run(cfg, task, action)
+    _check_learning(cfg)
+    _check_exploration(cfg, action)
+    _check_eval_and_logging(cfg)
+
+
+def _check_run(cfg: DictConfig, task, action: str) -> None:
+    """Seed, threads, device, the task's action kind, the budget and the collector."""
     _require(
         0 <= cfg.seed < 2**32 - 10_000,  # the evaluator's seed is seed + 10,000
         "seed",
@@ -191,6 +199,10 @@ def validate(cfg: DictConfig, action: str) -> None:
         cfg.total_frames,
         f"a multiple of collector.n_envs={n_envs} (the run collects exactly total_frames)",
     )
+
+
+def _check_learning(cfg: DictConfig) -> None:
+    """Optimiser, loss, network, replay buffer and target network."""
     _require(cfg.optim.utd > 0, "optim.utd", cfg.optim.utd, "> 0 (updates per collected frame)")
     for key in ("lr", "lr_actor", "lr_critic"):
         if key in cfg.optim:
@@ -240,6 +252,10 @@ def validate(cfg: DictConfig, action: str) -> None:
             "'soft' for this recipe (it has no target.hard_every)",
         )
         _require(cfg.target.hard_every >= 1, "target.hard_every", cfg.target.hard_every, ">= 1")
+
+
+def _check_exploration(cfg: DictConfig, action: str) -> None:
+    """Epsilon-greedy (DQN) or action noise and the algorithm (DDPG/TD3)."""
     if "eps_init" in cfg.get("exploration", {}):
         for key in ("eps_init", "eps_end"):
             value = cfg.exploration[key]
@@ -264,6 +280,9 @@ def validate(cfg: DictConfig, action: str) -> None:
             _require(cfg.td3.policy_delay >= 1, "td3.policy_delay", cfg.td3.policy_delay, ">= 1")
             for key in ("policy_noise", "noise_clip"):
                 _require(cfg.td3[key] >= 0, f"td3.{key}", cfg.td3[key], ">= 0")
+
+
+def _check_eval_and_logging(cfg: DictConfig) -> None:
     _require(cfg.eval.episodes > 0, "eval.episodes", cfg.eval.episodes, "a positive integer")
     _require(
         cfg.eval.every_episodes > 0,

@@ -117,7 +117,43 @@ def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], ac
 
 
 def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
-    # Everything that can reject the config runs before the first env step.
+    run = setup(cfg, make_agent, action)
+    run_loop(run, stop)
+    return finish(run, stopped=stop.requested)  # a signal arriving later changes nothing
+
+
+@dataclass
+class Run:
+    """One run's components, as ``setup`` built (or restored) them."""
+
+    cfg: DictConfig
+    task: object
+    run_dir: object
+    rb: object
+    agent: Agent
+    log: RunLogger
+    evaluator: Evaluator
+    convergence: Convergence
+    collector: EnvCollector
+    schedule: EvalSchedule
+    p: Progress
+    start: float = 0.0  # perf_counter at frame 0 (earlier processes' time included)
+
+    def checkpoint(self) -> None:
+        """Write everything ``restore`` needs; never a non-finite network."""
+        p, agent = self.p, self.agent
+        check_finite_parameters(agent, update=agent.n_updates, frames=p.frames)
+        p.wall_time_s = time.perf_counter() - self.start
+        memmap = self.cfg.replay.storage == "memmap"  # a memmap buffer writes its own dumps()
+        state = snapshot(
+            p, self.rb, agent, self.evaluator, self.convergence, self.log, self.collector, memmap
+        )
+        write_checkpoint(self.run_dir, p.frames, state, self.rb if memmap else None)
+
+
+def setup(cfg: DictConfig, make_agent, action: str) -> Run:
+    """Check the config, build every component, restore them when resuming. Everything that
+    can reject the config runs before the first env step."""
     validate(cfg, action)
     task = get_task(cfg.task)
     rb = build_replay_buffer(cfg, task)
@@ -159,18 +195,16 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
     p = Progress(next_eval=schedule.first, next_checkpoint=cfg.checkpoint.every_frames)
     if saved is not None:
         p = restore(saved, saved_dir, rb, agent, evaluator, convergence, collector)
+    return Run(cfg, task, run_dir, rb, agent, log, evaluator, convergence, collector, schedule, p)
 
-    memmap = cfg.replay.storage == "memmap"  # a memmap buffer is written by its own dumps()
 
-    def checkpoint() -> None:
-        check_finite_parameters(agent, update=agent.n_updates, frames=p.frames)
-        p.wall_time_s = time.perf_counter() - start
-        state = snapshot(p, rb, agent, evaluator, convergence, log, collector, memmap)
-        write_checkpoint(run_dir, p.frames, state, rb if memmap else None)
-
-    start = time.perf_counter() - p.wall_time_s
+def run_loop(run: Run, stop: StopRequest) -> None:
+    """collect -> store -> learn -> evaluate -> checkpoint, until the budget, convergence (with
+    ``stop_on_convergence``) or a stop signal."""
+    cfg, p, rb, agent, log = run.cfg, run.p, run.rb, run.agent, run.log
+    run.start = start = time.perf_counter() - p.wall_time_s
     pbar = tqdm(total=cfg.total_frames, initial=p.frames, unit="f", disable=not cfg.logger.progress)
-    for data in collector:
+    for data in run.collector:
         # 1. store what was collected
         data = data.reshape(-1)
         agent.observe(data)
@@ -204,10 +238,10 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
                 )
 
         # 3. evaluate every eval.every_episodes training episodes (or eval.every_frames)
-        if schedule.due(p.next_eval, p.episodes, p.frames):
-            p.next_eval = schedule.after(p.episodes, p.frames)
+        if run.schedule.due(p.next_eval, p.episodes, p.frames):
+            p.next_eval = run.schedule.after(p.episodes, p.frames)
             p.last_eval, p.last_metrics = evaluate(
-                evaluator, convergence, log, cfg, p.episodes, p.frames
+                run.evaluator, run.convergence, log, cfg, p.episodes, p.frames
             )
 
         pbar.update(data.numel())
@@ -216,22 +250,25 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
             eval=f"{p.last_eval:.1f}",
             refresh=False,
         )
-        finished = (convergence.converged and cfg.stop_on_convergence) or stop.requested
+        finished = (run.convergence.converged and cfg.stop_on_convergence) or stop.requested
         # 4. checkpoint every checkpoint.every_frames
         if cfg.checkpoint.every_frames and p.frames >= p.next_checkpoint and not finished:
             p.next_checkpoint += cfg.checkpoint.every_frames * (
                 1 + (p.frames - p.next_checkpoint) // cfg.checkpoint.every_frames
             )
-            checkpoint()
+            run.checkpoint()
         if finished:
             break
-
     pbar.close()
-    stopped = stop.requested  # the loop ended on a signal (one arriving later changes nothing)
+
+
+def finish(run: Run, stopped: bool) -> dict:
+    """The final checkpoint (kept, or a stopped run's), the summary (written last), clean-up."""
+    cfg, p, convergence, task = run.cfg, run.p, run.convergence, run.task
     if cfg.checkpoint.keep_final or stopped:
-        checkpoint()  # the final state: a stopped run resumes from here
-    collector.shutdown()
-    evaluator.close()
+        run.checkpoint()  # the final state: a stopped run resumes from here
+    run.collector.shutdown()
+    run.evaluator.close()
     summary = {
         "task": cfg.task,
         "strategy": cfg.replay.strategy,
@@ -250,16 +287,16 @@ def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
         "stopped_early": stopped,
         "frames": p.frames,
         "episodes": p.episodes,
-        "updates": agent.n_updates,
-        "wall_time_s": time.perf_counter() - start,
-        "run_dir": str(run_dir),
+        "updates": run.agent.n_updates,
+        "wall_time_s": time.perf_counter() - run.start,
+        "run_dir": str(run.run_dir),
         "cpu": cpu_info(),  # the same seed gives another trajectory on another CPU kind
     }
-    log.plot(f"{cfg.task} {cfg.replay.strategy} seed {cfg.seed}", task.threshold)
-    log.write_summary(summary)  # last: a folder with a summary holds a whole run
-    log.close()
+    run.log.plot(f"{cfg.task} {cfg.replay.strategy} seed {cfg.seed}", task.threshold)
+    run.log.write_summary(summary)  # last: a folder with a summary holds a whole run
+    run.log.close()
     if not (cfg.checkpoint.keep_final or stopped):
-        remove_checkpoints(run_dir)  # after the summary: a kill in between leaves a finished run
+        remove_checkpoints(run.run_dir)  # after the summary: a kill between leaves a finished run
     return summary
 
 

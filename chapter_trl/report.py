@@ -890,30 +890,9 @@ def missing_runs(design: Design, runs) -> list[str]:
     return out
 
 
-def write_report(
-    study_dir: Path, seed_table: Path | None = SEED_TABLE, bitflip: Path | None = None
-) -> Path:
-    """Write ``<study_dir>/report.md`` and ``<study_dir>/figures/``; returns the report's path."""
-    study_dir = Path(study_dir)
-    design = load_design(study_dir)
-    runs, notes = load_runs(study_dir, design)
-    fig_dir = study_dir / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    seeds = seed_table and read_seed_table(seed_table)
-    scores, randoms = normalised_scores(design, runs)
-    finals = final_scores(runs, randoms)
-    per_cell, harms = cell_effects(design, runs, scores, finals)
-    expected = sum(len(s["strategies"]) * s["seeds"] for s in design.cells.values())
-    missing = missing_runs(design, runs)
-    parts = [
-        f"# Study `{design.name}`",
-        "",
-        f"Made by `python -m chapter_trl.report {study_dir}"
-        + (f" --bitflip {bitflip}" if bitflip is not None else "")
-        + "` from the run folders under "
-        f"`{study_dir}/runs` ({len(runs)} of {expected} runs finished). Run or complete the "
-        f"study with `python recipes/study.py study={design.name}`.",
-        "",
+def convergence_section(design: Design, runs, seeds) -> list[str]:
+    """Table 1: episodes, env steps and env steps to stable convergence, per cell."""
+    return [
         "## Convergence (the seed paper's Table 1)",
         "",
         "Each cell: median over seeds [an interval for the median] (its exact coverage: the "
@@ -944,11 +923,12 @@ def write_report(
         "",
         convergence_table(design, runs, "stable"),
         "",
-        "## Learning curves",
-        "",
     ]
-    for cell, path in plot_curves(design, runs, fig_dir):
-        parts += [f"![{cell}]({path.parent.name}/{path.name})", ""]
+
+
+def weights_section(design: Design, runs, fig_dir: Path) -> list[str]:
+    """PER's importance weights per cell with P runs that logged them (none: no section)."""
+    parts: list[str] = []
     weights = plot_weight_diagnostics(design, runs, fig_dir)
     if weights:
         parts += [
@@ -964,32 +944,20 @@ def write_report(
         ]
         for cell, path in weights:
             parts += [f"![{cell} weights]({path.parent.name}/{path.name})", ""]
-    parts += [
-        "## Normalised score",
-        "",
-        "Area under the eval curve over the budget, 0 = the random policy, 1 = the threshold "
-        "(see `chapter_trl/report.py`). Random policy's score per cell: "
-        + ", ".join(
-            f"{c} {v:.1f}" if v is not None else f"{c} (no run yet)" for c, v in randoms.items()
-        )
-        + ".",
-        "",
-        "## Can each cell tell strategies apart?",
-        "",
-        "Eval spacing against the spread of steps to convergence over the cell's runs: where the "
-        "spacing is above a fifth of the spread (coarse), steps to convergence partly measure "
-        "the eval grid. Kruskal-Wallis tests whether the cell's strategies differ at all (small p: "
-        "they do), on the normalised score and on steps to convergence.",
-        "",
-        resolution_table(design, runs, scores),
-        "",
+    return parts
+
+
+def technique_section(design: Design, runs, scores, finals) -> list[str]:
+    """Each technique's effect over matched cells, then in each cell, naming where it hurts."""
+    per_cell, harms = cell_effects(design, runs, scores, finals)
+    return [
         "## Per technique",
         "",
         "Score: the normalised area under the eval curve; final score: the mean of the last "
         f"{FINAL_FRACTION:.0%} of the evals on the same scale. Steps to stable convergence: to the "
         "first eval from which every later eval of the run is at the threshold or above (the "
         "first crossing counts an eval that may fall back). A run that did not converge counts at "
-        "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with 4-5 seeds a "
+        "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with 5-10 seeds a "
         "cell, a percentile bootstrap covers less than its nominal level.",
         "",
         technique_effects(design, runs, scores, finals),
@@ -1009,6 +977,59 @@ def write_report(
         if harms
         else "No cell where a technique's score CI lies below 0.5.",
         "",
+    ]
+
+
+def write_report(
+    study_dir: Path, seed_table: Path | None = SEED_TABLE, bitflip: Path | None = None
+) -> Path:
+    """Write ``<study_dir>/report.md`` and ``<study_dir>/figures/``; returns the report's path."""
+    study_dir = Path(study_dir)
+    design = load_design(study_dir)
+    runs, notes = load_runs(study_dir, design)
+    fig_dir = study_dir / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    seeds = seed_table and read_seed_table(seed_table)
+    scores, randoms = normalised_scores(design, runs)
+    finals = final_scores(runs, randoms)
+    expected = sum(len(s["strategies"]) * s["seeds"] for s in design.cells.values())
+    missing = missing_runs(design, runs)
+    parts = [
+        f"# Study `{design.name}`",
+        "",
+        f"Made by `python -m chapter_trl.report {study_dir}"
+        + (f" --bitflip {bitflip}" if bitflip is not None else "")
+        + "` from the run folders under "
+        f"`{study_dir}/runs` ({len(runs)} of {expected} runs finished). Run or complete the "
+        f"study with `python recipes/study.py study={design.name}`.",
+        "",
+        *convergence_section(design, runs, seeds),
+        "## Learning curves",
+        "",
+    ]
+    for cell, path in plot_curves(design, runs, fig_dir):
+        parts += [f"![{cell}]({path.parent.name}/{path.name})", ""]
+    parts += weights_section(design, runs, fig_dir)
+    parts += [
+        "## Normalised score",
+        "",
+        "Area under the eval curve over the budget, 0 = the random policy, 1 = the threshold "
+        "(see `chapter_trl/report.py`). Random policy's score per cell: "
+        + ", ".join(
+            f"{c} {v:.1f}" if v is not None else f"{c} (no run yet)" for c, v in randoms.items()
+        )
+        + ".",
+        "",
+        "## Can each cell tell strategies apart?",
+        "",
+        "Eval spacing against the spread of steps to convergence over the cell's runs: where the "
+        "spacing is above a fifth of the spread (coarse), steps to convergence partly measure "
+        "the eval grid. Kruskal-Wallis tests whether the cell's strategies differ at all (small p: "
+        "they do), on the normalised score and on steps to convergence.",
+        "",
+        resolution_table(design, runs, scores),
+        "",
+        *technique_section(design, runs, scores, finals),
         "## Across tasks",
         "",
         aggregate(design, runs, scores, fig_dir),

@@ -75,6 +75,39 @@ def make_replay_buffer(
     _check(capacity > 0, "replay.capacity", capacity, "a positive integer")
     _check(0 < batch_size <= capacity, "replay.batch_size", batch_size, f"in [1, {capacity}]")
     _check(storage in STORAGES, "replay.storage", storage, f"one of {', '.join(STORAGES)}")
+    _check_user_parts(strategy, letters, sampler, transforms)
+    if "p" in letters:
+        sampler = _per_sampler(
+            capacity, alpha, beta, beta_final, beta_steps, eps, prioritization, weight_norm
+        )
+    elif sampler is None:
+        sampler = UniformSampler()
+    if "c" in letters:
+        _check(
+            1 <= n_latest < batch_size,
+            "replay.n_latest",
+            n_latest,
+            f"in [1, batch_size={batch_size})",
+        )
+        sampler = CombinedSampler(sampler, n_latest)
+    storage_cls = LazyTensorStorage if storage == "tensor" else LazyMemmapStorage
+    kwargs = {
+        "storage": storage_cls(capacity, device=device),
+        "sampler": sampler,
+        "batch_size": batch_size,
+        "priority_key": "td_error",
+    }
+    if "h" not in letters:
+        rb = ReplayBuffer(**kwargs)
+    else:
+        rb = _her_buffer(strategy, her_strategy, her_k, her_mode, goal_task, n_envs, kwargs)
+    for transform in transforms:  # a sample-time HER buffer runs them after its relabelling
+        rb.append_transform(transform)
+    return rb
+
+
+def _check_user_parts(strategy: str, letters, sampler, transforms) -> None:
+    """A user's sampler (a TorchRL ``Sampler``, and not beside PER's) and transforms."""
     if sampler is not None:
         _check(
             isinstance(sampler, Sampler),
@@ -96,73 +129,53 @@ def make_replay_buffer(
             transform,
             "a torchrl.envs.transforms.Transform",
         )
-    if "p" in letters:
-        _check(alpha >= 0, "replay.alpha", alpha, ">= 0")
-        for key, value in (("replay.beta", beta), ("replay.beta_final", beta_final)):
-            _check(0 <= value <= 1, key, value, "in [0, 1]")
-        _check(eps > 0, "replay.eps", eps, "> 0")
-        _check(beta_steps is None or beta_steps > 0, "replay.beta_steps", beta_steps, "None or > 0")
-        _check(
-            prioritization in PRIORITIZATIONS,
-            "replay.prioritization",
-            prioritization,
-            f"one of {', '.join(PRIORITIZATIONS)}",
-        )
-        _check(
-            weight_norm in WEIGHT_NORMS,
-            "replay.weight_norm",
-            weight_norm,
-            f"one of {', '.join(WEIGHT_NORMS)}",
-        )
-        per = (
-            AnnealedPrioritizedSampler
-            if prioritization == "proportional"
-            else RankPrioritizedSampler
-        )
-        schedule = BetaSchedule(beta, beta_final, beta_steps)
-        sampler = per(capacity, alpha, schedule, eps=eps, weight_norm=weight_norm)
-    elif sampler is None:
-        sampler = UniformSampler()
-    if "c" in letters:
-        _check(
-            1 <= n_latest < batch_size,
-            "replay.n_latest",
-            n_latest,
-            f"in [1, batch_size={batch_size})",
-        )
-        sampler = CombinedSampler(sampler, n_latest)
-    storage_cls = LazyTensorStorage if storage == "tensor" else LazyMemmapStorage
-    kwargs = {
-        "storage": storage_cls(capacity, device=device),
-        "sampler": sampler,
-        "batch_size": batch_size,
-        "priority_key": "td_error",
-    }
-    if "h" not in letters:
-        rb = ReplayBuffer(**kwargs)
-    else:
-        from chapter_trl.replay.her import HindsightReplayBuffer, HindsightStoreReplayBuffer
 
-        _check(
-            her_strategy in HER_STRATEGIES,
-            "replay.her_strategy",
-            her_strategy,
-            f"one of {', '.join(HER_STRATEGIES)}",
+
+def _per_sampler(
+    capacity, alpha, beta, beta_final, beta_steps, eps, prioritization, weight_norm
+) -> Sampler:
+    """PER's sampler, proportional or rank, its values checked."""
+    _check(alpha >= 0, "replay.alpha", alpha, ">= 0")
+    for key, value in (("replay.beta", beta), ("replay.beta_final", beta_final)):
+        _check(0 <= value <= 1, key, value, "in [0, 1]")
+    _check(eps > 0, "replay.eps", eps, "> 0")
+    _check(beta_steps is None or beta_steps > 0, "replay.beta_steps", beta_steps, "None or > 0")
+    _check(
+        prioritization in PRIORITIZATIONS,
+        "replay.prioritization",
+        prioritization,
+        f"one of {', '.join(PRIORITIZATIONS)}",
+    )
+    _check(
+        weight_norm in WEIGHT_NORMS,
+        "replay.weight_norm",
+        weight_norm,
+        f"one of {', '.join(WEIGHT_NORMS)}",
+    )
+    per = AnnealedPrioritizedSampler if prioritization == "proportional" else RankPrioritizedSampler
+    schedule = BetaSchedule(beta, beta_final, beta_steps)
+    return per(capacity, alpha, schedule, eps=eps, weight_norm=weight_norm)
+
+
+def _her_buffer(strategy, her_strategy, her_k, her_mode, goal_task, n_envs, kwargs):
+    """HER's buffer (sample-time or store-mode relabelling), its values checked."""
+    from chapter_trl.replay.her import HindsightReplayBuffer, HindsightStoreReplayBuffer
+
+    _check(
+        her_strategy in HER_STRATEGIES,
+        "replay.her_strategy",
+        her_strategy,
+        f"one of {', '.join(HER_STRATEGIES)}",
+    )
+    _check(math.isfinite(her_k) and her_k >= 0, "replay.her_k", her_k, "finite and >= 0")
+    _check(her_mode in HER_MODES, "replay.her_mode", her_mode, f"one of {', '.join(HER_MODES)}")
+    if goal_task is None or not hasattr(goal_task, "compute_reward"):
+        raise ValueError(
+            f"replay.strategy={strategy!r} uses HER, which needs a goal task "
+            f"(goal_task with compute_reward/compute_terminated); got goal_task={goal_task!r}"
         )
-        _check(math.isfinite(her_k) and her_k >= 0, "replay.her_k", her_k, "finite and >= 0")
-        _check(her_mode in HER_MODES, "replay.her_mode", her_mode, f"one of {', '.join(HER_MODES)}")
-        if goal_task is None or not hasattr(goal_task, "compute_reward"):
-            raise ValueError(
-                f"replay.strategy={strategy!r} uses HER, which needs a goal task "
-                f"(goal_task with compute_reward/compute_terminated); got goal_task={goal_task!r}"
-            )
-        buffer_cls = HindsightReplayBuffer if her_mode == "sample" else HindsightStoreReplayBuffer
-        rb = buffer_cls(
-            goal_task=goal_task, strategy=her_strategy, k=her_k, n_envs=n_envs, **kwargs
-        )
-    for transform in transforms:  # a sample-time HER buffer runs them after its relabelling
-        rb.append_transform(transform)
-    return rb
+    buffer_cls = HindsightReplayBuffer if her_mode == "sample" else HindsightStoreReplayBuffer
+    return buffer_cls(goal_task=goal_task, strategy=her_strategy, k=her_k, n_envs=n_envs, **kwargs)
 
 
 def batch_metrics(batch) -> dict[str, float]:
