@@ -1,22 +1,32 @@
 """A learning run that must reach a threshold: DQN on CartPole-v1, CPU, seeded."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
-from chapter_trl.algos.dqn import make_agent
-from chapter_trl.loop import train
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.mark.slow
-def test_dqn_solves_cartpole_within_budget(dqn_cfg, tmp_path):
-    # seed 1 is one whose greedy policy is not good by luck early on: it has to learn
-    summary = train(dqn_cfg("seed=1", "total_frames=60000"), make_agent, action="discrete")
+def test_dqn_solves_cartpole_within_budget(tmp_path):
+    """Seed 1 is one whose greedy policy is not good by luck early on: it has to learn. Run in
+    its own process, as a user runs it: in the suite's process an earlier test's state changed
+    this run's trajectory on an AMD EPYC (it did not converge there; alone it did, at 52,368)."""
+    run_dir = tmp_path / "run"
+    args = ["seed=1", "total_frames=60000", f"run_dir={run_dir}"]
+    args += ["logger.wandb.mode=disabled", "logger.progress=false"]
+    subprocess.run(
+        [sys.executable, str(REPO / "tests" / "helpers" / "run_dqn.py"), *args],
+        cwd=REPO,
+        check=True,
+        timeout=900,
+    )
+    summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["best_eval_mean"] >= 195
     assert summary["converged"], summary
     assert summary["confirm_mean"] >= 475
     assert summary["frames"] <= 60000
-    on_disk = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert (
-        on_disk["converged"] and on_disk["steps_to_convergence"] == summary["steps_to_convergence"]
-    )
+    assert 0 < summary["steps_to_convergence"] <= summary["frames"]
