@@ -1045,7 +1045,11 @@ def write_report(
     if notes:
         parts += ["", "Folders not used:", ""] + [f"- {n}" for n in notes]
     path = study_dir / "report.md"
-    atomic_write_text(path, "\n".join(parts) + "\n")
+    text = "\n".join(parts) + "\n"
+    atomic_write_text(path, text)
+    for figure in fig_dir.glob("*.png"):  # an earlier report's, that this one does not show
+        if f"{fig_dir.name}/{figure.name}" not in text:
+            figure.unlink()
     return path
 
 

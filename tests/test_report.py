@@ -414,3 +414,11 @@ def test_resolution_table_flags_a_coarse_eval_grid_and_tests_strategies_differ(t
     assert float(rows["A"][5]) < 0.05  # steps: 100-140 against 800-840
     assert rows["B"][1] == "10" and "coarse" not in rows["B"][3]
     assert float(rows["B"][5]) > 0.5  # the same steps for both strategies
+
+
+def test_the_report_folder_keeps_only_the_figures_it_shows(study):
+    stale = study / "figures" / "curves_Gone-v0.png"
+    stale.parent.mkdir(exist_ok=True)
+    stale.write_bytes(b"an earlier report's figure")
+    write_report(study)
+    assert not stale.exists() and (study / "figures" / "curves_A.png").exists()
