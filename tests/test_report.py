@@ -422,3 +422,15 @@ def test_the_report_folder_keeps_only_the_figures_it_shows(study):
     stale.write_bytes(b"an earlier report's figure")
     write_report(study)
     assert not stale.exists() and (study / "figures" / "curves_A.png").exists()
+
+
+def test_the_report_is_the_same_every_time_it_is_made(study):
+    """rliable's bootstraps draw from numpy's global RNG whatever random_state they get: the
+    report seeds it for each (two reports after different global draws are equal)."""
+    import numpy as np
+
+    np.random.seed(1)
+    first = write_report(study).read_text()
+    np.random.seed(2)
+    np.random.rand(7)
+    assert write_report(study).read_text() == first

@@ -1,0 +1,5 @@
+"""``python -m chapter_trl.report <study folder>``."""
+
+from chapter_trl.report import main
+
+main()

@@ -1,0 +1,177 @@
+"""Reading a study folder: its design (study.yaml), its finished runs (config, summary, logged
+scalars) and the seed paper's Table 1."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from chapter_trl.strategies import STRATEGIES, parse_strategy
+
+SEED_TABLE = Path(__file__).parents[1] / "reference" / "seed_table1.csv"
+
+
+FINAL_FRACTION = 0.1  # the final score: the mean of the last 10% of a run's evals
+
+
+@dataclass
+class Run:
+    """One finished run of a study, as its folder records it."""
+
+    cell: str
+    strategy: str
+    seed: int
+    folder: Path
+    summary: dict
+    budget: int  # total_frames
+    warmup: int  # init_random_frames: uniform random actions
+    eval_frames: np.ndarray
+    eval_scores: np.ndarray
+    random_returns: list[float]
+
+    def to_convergence(self, unit: str) -> tuple[float, bool]:
+        """(steps or episodes to convergence, censored?): at the budget when it never converged.
+        ``stable``: env steps of the first eval from which every later eval of the run is at the
+        threshold or above (the seed paper's first crossing, ``steps``, counts a lucky eval)."""
+        s = self.summary
+        if unit == "stable":
+            step = self.stable_step()
+            return (float(self.budget), True) if step is None else (float(step), False)
+        if s["converged"]:
+            return float(
+                s["steps_to_convergence" if unit == "steps" else "episodes_to_convergence"]
+            ), False
+        return float(self.budget if unit == "steps" else s["episodes"]), True
+
+    def stable_step(self) -> float | None:
+        """Env steps at the first eval after which the eval score never falls below the
+        threshold again (None when the last eval is below it)."""
+        below = np.flatnonzero(self.eval_scores < self.summary["threshold"])
+        first = 0 if not len(below) else below[-1] + 1
+        return None if first >= len(self.eval_scores) else float(self.eval_frames[first])
+
+    def final_score(self) -> float:
+        """The mean of the last ``FINAL_FRACTION`` of the evals (at least one); NaN without."""
+        if not len(self.eval_scores):
+            return float("nan")
+        k = max(1, math.ceil(FINAL_FRACTION * len(self.eval_scores)))
+        return float(np.mean(self.eval_scores[-k:]))
+
+
+@dataclass
+class Design:
+    name: str
+    cells: dict[str, dict]  # name -> recipe, task, strategies, seeds, overrides
+
+    def applies(self, cell: str, strategy: str) -> bool:
+        return strategy in self.cells[cell]["strategies"]
+
+
+def read_scalar(folder: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, values) of one logged scalar (TorchRL's CSVLogger: ``step,value`` lines)."""
+    path = folder / "logs" / "scalars" / f"{name}.csv"
+    if not path.exists():
+        return np.zeros(0), np.zeros(0)
+    rows = [r for r in csv.reader(path.open()) if len(r) == 2]
+    data = np.array([[float(a), float(b)] for a, b in rows]).reshape(-1, 2)
+    return data[:, 0], data[:, 1]
+
+
+def load_design(study_dir: Path) -> Design:
+    path = study_dir / "study.yaml"
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path} is missing: is {study_dir} a study folder (recipes/study.py)?"
+        )
+    raw = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    return Design(raw["name"], raw["cells"])
+
+
+def parse_folder_name(name: str, design: Design) -> tuple[str, str, int] | None:
+    """``<cell>-<strategy>-s<seed>-<hash>`` -> (cell, strategy, seed); None if not one of ours."""
+    for cell in sorted(design.cells, key=len, reverse=True):
+        if not name.startswith(cell + "-"):
+            continue
+        parts = name[len(cell) + 1 :].split("-")
+        if len(parts) == 3 and parts[1][:1] == "s" and parts[1][1:].isdigit():
+            return cell, parts[0], int(parts[1][1:])
+    return None
+
+
+def load_run(folder: Path, cell: str, strategy: str, seed: int) -> Run:
+    summary = json.loads((folder / "summary.json").read_text())
+    cfg = OmegaConf.load(folder / "config.yaml")
+    metric = "success_rate" if summary["metric"] == "success" else "mean_return"
+    # the i-th eval's frames and score: both are logged by one call, a row each (paired by
+    # order, not by step: with eval.every_frames two evals can share an episode count)
+    _, frames = read_scalar(folder, "eval/frames")
+    _, scores = read_scalar(folder, f"eval/{metric}")
+    n = min(len(frames), len(scores))
+    _, lengths = read_scalar(folder, "train/episode_length")
+    _, returns = read_scalar(folder, "train/episode_return")
+    warmup = int(cfg.collector.init_random_frames)
+    ended = np.cumsum(lengths) if len(lengths) else np.zeros(0)
+    random_returns = returns[: len(ended)][ended <= warmup].tolist() if len(returns) else []
+    return Run(
+        cell=cell,
+        strategy=strategy,
+        seed=seed,
+        folder=folder,
+        summary=summary,
+        budget=int(cfg.total_frames),
+        warmup=warmup,
+        eval_frames=frames[:n],
+        eval_scores=scores[:n],
+        random_returns=random_returns,
+    )
+
+
+def load_runs(study_dir: Path, design: Design) -> tuple[dict[tuple[str, str, int], Run], list[str]]:
+    """The finished runs by (cell, strategy, seed), and notes on the folders that were not used."""
+    runs: dict[tuple[str, str, int], Run] = {}
+    notes = []
+    for folder in sorted(p for p in (study_dir / "runs").glob("*") if p.is_dir()):  # no locks
+        key = parse_folder_name(folder.name, design)
+        if key is None:
+            notes.append(f"`{folder.name}`: not a run of this study's cells, ignored")
+            continue
+        summary = folder / "summary.json"
+        if not summary.exists() or json.loads(summary.read_text()).get("stopped_early"):
+            notes.append(f"`{folder.name}`: not finished (in progress or interrupted)")
+            continue
+        if key in runs:  # the same job under another config hash: keep the newest
+            older, newer = sorted(
+                [runs[key].folder, folder], key=lambda f: (f / "summary.json").stat().st_mtime
+            )
+            notes.append(f"`{older.name}`: an older run of the same job (config changed), ignored")
+            if newer != folder:
+                continue
+        runs[key] = load_run(folder, *key)
+    return runs, notes
+
+
+def read_seed_table(path: Path = SEED_TABLE) -> dict[str, dict[str, str]]:
+    """{our strategy: {seed column: the number as printed}} from the seed paper's Table 1."""
+    lines = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
+    out = {}
+    for row in csv.DictReader(lines):
+        letters = parse_strategy(row.pop("strategy"))
+        name = next(s for s in STRATEGIES if parse_strategy(s) == letters)
+        out[name] = row
+    return out
+
+
+def missing_runs(design: Design, runs) -> list[str]:
+    out = []
+    for cell, spec in design.cells.items():
+        for strategy in spec["strategies"]:
+            seeds = [s for s in range(spec["seeds"]) if (cell, strategy, s) not in runs]
+            if seeds:
+                out.append(f"{cell} `{strategy}`: seeds {', '.join(map(str, seeds))}")
+    return out

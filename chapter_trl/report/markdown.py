@@ -1,0 +1,561 @@
+"""The report itself: its tables and sections as markdown, and ``write_report``."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from chapter_trl.plotting import pyplot
+from chapter_trl.report.io import (
+    FINAL_FRACTION,
+    SEED_TABLE,
+    Design,
+    load_design,
+    load_runs,
+    missing_runs,
+    read_seed_table,
+)
+from chapter_trl.report.plots import (
+    _plot_profiles,
+    bitflip_figure,
+    plot_curves,
+    plot_weight_diagnostics,
+)
+from chapter_trl.report.stats import (
+    CellStat,
+    _common_seeds,
+    _interval,
+    _kruskal_p,
+    _matched,
+    cell_stats,
+    final_scores,
+    matched_pairs,
+    normalised_scores,
+)
+from chapter_trl.runlog import atomic_write_text
+from chapter_trl.strategies import STRATEGIES, parse_strategy
+
+MARK = "†"  # the cell holds a run that did not converge, counted at its budget
+
+
+# our cell -> the seed paper's column (its Table 1 reports episodes to convergence)
+SEED_COLUMNS = {
+    "CartPole-v1": "CartPole-v0",
+    "MountainCar-v0-goal": "MountainCar-v0",
+    "LunarLander-v3-goal": "LunarLander-v2",
+}
+
+
+UNITS = {
+    "steps": "env steps to convergence",
+    "episodes": "episodes to convergence",
+    "stable": "env steps to stable convergence",
+}
+
+
+def _fmt(value: float) -> str:
+    if math.isnan(value):
+        return "n/a"
+    return f"{value:,.0f}" if abs(value) >= 100 or value == int(value) else f"{value:.3g}"
+
+
+def _stat_text(stat: CellStat | None) -> str:
+    if stat is None:
+        return "missing"
+    mark = MARK if stat.censored else ""
+    return (
+        f"{_fmt(stat.median)}{mark} [{_fmt(stat.lo)}, {_fmt(stat.hi)}] ({stat.coverage:.1%}) "
+        f"{stat.converged}/{stat.n}"
+    )
+
+
+def studied_strategies(design: Design) -> list[str]:
+    """The table's rows: the strategies some cell of the study runs, in the usual order."""
+    return [s for s in STRATEGIES if any(design.applies(c, s) for c in design.cells)]
+
+
+def convergence_table(design: Design, runs, unit: str, seed_table=None) -> str:
+    stats = cell_stats(design, runs, unit)
+    header, align = ["strategy"], ["---"]
+    for cell in design.cells:
+        header.append(cell)
+        align.append("---")
+        if seed_table and cell in SEED_COLUMNS:
+            header.append(f"seed paper: {SEED_COLUMNS[cell]}")
+            align.append("---:")
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(align) + " |"]
+    for strategy in studied_strategies(design):
+        row = [f"`{strategy}`"]
+        for cell in design.cells:
+            row.append(_stat_text(stats[strategy][cell]) if cell in stats[strategy] else "N/A")
+            if seed_table and cell in SEED_COLUMNS:
+                row.append(seed_table.get(strategy, {}).get(SEED_COLUMNS[cell], ""))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def _effects(usable, runs, scores, finals) -> list[str]:
+    """The effect columns for matched ``usable`` pairs (seeds x pairs matrices): P(with >
+    without) of the normalised score and of the final score, and the geometric mean ratio of
+    steps to the first and to the stable convergence, each [95% stratified bootstrap CI]."""
+    from rliable import metrics
+
+    n = min(len(seeds) for *_, seeds in usable)
+    out = []
+    for values in (scores, finals):
+        with_, without = (
+            _matched(usable, n, side, lambda c, s, k, v=values: v[(c, s, k)]) for side in (1, 0)
+        )
+        out.append(_interval((with_, without), metrics.probability_of_improvement))
+    for unit in ("steps", "stable"):
+        with_, without = (
+            _matched(usable, n, side, lambda c, s, k, u=unit: runs[(c, s, k)].to_convergence(u)[0])
+            for side in (1, 0)
+        )
+        out.append(_interval((with_, without), lambda a, b: math.exp(np.mean(np.log(a / b)))))
+    return [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in out]
+
+
+EFFECT_HEADER = (
+    "P(with > without), score | P(with > without), final score "
+    "| steps to convergence, with / without | steps to stable convergence, with / without"
+)
+
+
+def resolution_table(design: Design, runs, scores) -> str:
+    """Per cell, whether it can tell strategies apart: the eval spacing (median env steps
+    between evals), the spread of steps to convergence across its runs (interquartile range)
+    and their ratio (above 1/5 the cell partly measures its eval grid), and Kruskal-Wallis
+    p-values for "the strategies differ" on the normalised score and on steps to convergence."""
+    lines = [
+        "| cell | runs | eval spacing (env steps) | steps to convergence, IQR | spacing / IQR "
+        "| Kruskal-Wallis p, score | Kruskal-Wallis p, steps |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for cell, spec in design.cells.items():
+        cell_runs = [r for (c, _, _), r in sorted(runs.items()) if c == cell]
+        if not cell_runs:
+            continue
+        gaps = np.concatenate([np.diff(r.eval_frames) for r in cell_runs])
+        spacing = float(np.median(gaps)) if len(gaps) else float("nan")
+        steps = np.array([r.to_convergence("steps")[0] for r in cell_runs])
+        iqr = float(np.subtract(*np.percentile(steps, [75, 25])))
+        ratio = spacing / iqr if iqr > 0 else float("inf")
+
+        strategies = spec["strategies"]
+        score_p = _kruskal_p(
+            cell_runs, strategies, lambda r: scores.get((r.cell, r.strategy, r.seed))
+        )
+        steps_p = _kruskal_p(cell_runs, strategies, lambda r: r.to_convergence("steps")[0])
+        flag = " (coarse)" if ratio > 0.2 else ""
+        lines.append(
+            f"| {cell} | {len(cell_runs)} | {_fmt(spacing)} | {_fmt(iqr)} | {ratio:.2f}{flag} "
+            f"| {score_p} | {steps_p} |"
+        )
+    return "\n".join(lines)
+
+
+def technique_effects(design: Design, runs, scores, finals=None) -> str:
+    """C, P, H: with against without on matched cells, as rliable's probability of improvement
+    (of the normalised score, and of the final score) and the geometric mean ratio of steps to
+    the first and to the stable convergence, each [95% CI]."""
+    finals = scores if finals is None else finals
+    lines = [
+        f"| technique | matched cells | seeds each | {EFFECT_HEADER} |",
+        "| --- | --- | ---: | --- | --- | --- | --- |",
+    ]
+    skipped = 0  # matched cells without 2+ seeds in both (the Missing list names them)
+    for letter in "cph":
+        usable, left_out = matched_pairs(design, runs, scores, letter)
+        skipped += left_out
+        if not usable:
+            lines.append(f"| {letter.upper()} | none with 2+ matched seeds | | | | | |")
+            continue
+        n = min(len(seeds) for *_, seeds in usable)
+        effects = " | ".join(_effects(usable, runs, scores, finals))
+        lines.append(f"| {letter.upper()} | {len(usable)} | {n} | {effects} |")
+    if skipped:
+        lines.append("")
+        lines.append(
+            f"Left out: {skipped} matched cells with fewer than 2 seeds finished in both "
+            "(listed under Missing)."
+        )
+    return "\n".join(lines)
+
+
+def cell_effects(design: Design, runs, scores, finals) -> tuple[str, list[str]]:
+    """Each technique in each cell, so that no aggregate hides a cell where it hurts: the same
+    columns as ``technique_effects`` for one (cell, without, with) pair at a time. Returns the
+    table and the pairs where the technique hurts (the score's P(with > without) CI below 0.5)."""
+    lines = [
+        f"| technique | cell | without -> with | seeds | {EFFECT_HEADER} |",
+        "| --- | --- | --- | ---: | --- | --- | --- | --- |",
+    ]
+    harms = []
+    for letter in "cph":
+        usable, _ = matched_pairs(design, runs, scores, letter)
+        for pair in usable:
+            cell, without, with_, seeds = pair
+            effects = _effects([pair], runs, scores, finals)
+            if float(effects[0].split("[")[1].split(",")[1].rstrip("]")) < 0.5:
+                harms.append(f"{letter.upper()} on {cell} (`{without}` -> `{with_}`)")
+            lines.append(
+                f"| {letter.upper()} | {cell} | `{without}` -> `{with_}` | {len(seeds)} "
+                f"| {' | '.join(effects)} |"
+            )
+    return "\n".join(lines), harms
+
+
+def aggregate(design: Design, runs, scores, fig_dir: Path) -> str:
+    """IQM of the normalised score with stratified-bootstrap CIs, and performance profiles, over
+    two groups of cells: those where all 8 strategies apply, and all cells for the 4 without H."""
+    from rliable import metrics
+
+    groups = [
+        (
+            "cells with all 8 strategies",
+            [c for c, spec in design.cells.items() if set(spec["strategies"]) == set(STRATEGIES)],
+            STRATEGIES,
+        ),
+        (
+            "all cells, strategies without H",
+            list(design.cells),
+            [s for s in STRATEGIES if "h" not in parse_strategy(s)],
+        ),
+    ]
+    out = []
+    for title, group_cells, strategies in groups:
+        group_cells = [c for c in group_cells if all(design.applies(c, s) for s in strategies)]
+        score_dict = {}
+        for strategy in strategies:
+            seeds = _common_seeds([(c, strategy) for c in group_cells], runs)
+            seeds = [s for s in seeds if all((c, strategy, s) in scores for c in group_cells)]
+            if len(seeds) >= 2 and group_cells:
+                score_dict[strategy] = np.array(
+                    [[scores[(c, strategy, s)] for c in group_cells] for s in seeds]
+                )
+        out += [f"### IQM of the normalised score: {title}", ""]
+        out.append(f"Cells: {', '.join(group_cells) or 'none'}.")
+        if not score_dict:
+            out += ["Not enough runs yet (each strategy needs 2+ seeds in every cell).", ""]
+            continue
+        out.append("")
+        out.append("| strategy | seeds | IQM [95% CI] |")
+        out.append("| --- | ---: | --- |")
+        for strategy, matrix in score_dict.items():
+            point, lo, hi = _interval(matrix, metrics.aggregate_iqm)
+            out.append(f"| `{strategy}` | {matrix.shape[0]} | {point:.2f} [{lo:.2f}, {hi:.2f}] |")
+        missing = [s for s in strategies if s not in score_dict]
+        if missing:
+            out.append("")
+            out.append(
+                f"Left out (fewer than 2 seeds finished in every cell): {', '.join(missing)}."
+            )
+        path = _plot_profiles(score_dict, fig_dir / f"profiles_{len(strategies)}.png", title)
+        out.append("")
+        out.append(f"![performance profiles]({path.parent.name}/{path.name})")
+        out.append("")
+    return "\n".join(out)
+
+
+def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
+    """Cells of one task that differ in ``replay.capacity``: steps to convergence and normalised
+    score against the capacity, one line a strategy (the CER paper's buffer-size figure)."""
+    by_task: dict[str, list[tuple[int, str]]] = {}
+    for cell, spec in design.cells.items():
+        caps = [o.split("=", 1)[1] for o in spec["overrides"] if o.startswith("replay.capacity=")]
+        if caps:
+            by_task.setdefault(spec["task"], []).append((int(float(caps[-1])), cell))
+    by_task = {t: sorted(v) for t, v in by_task.items() if len(v) > 1}
+    if not by_task:
+        return ""
+    plt = pyplot()
+
+    out = ["## Buffer size", ""]
+    fig, axes = plt.subplots(2, len(by_task), figsize=(4.5 * len(by_task), 6), squeeze=False)
+    for j, (task, caps) in enumerate(by_task.items()):
+        strategies = [s for s in STRATEGIES if all(design.applies(c, s) for _, c in caps)]
+        out.append(f"### {task}")
+        out.append("")
+        out.append("| strategy | " + " | ".join(f"capacity {c:,}" for c, _ in caps) + " |")
+        out.append("| --- |" + " --- |" * len(caps))
+        steps = cell_stats(design, runs, "steps")
+        for i, strategy in enumerate(strategies):
+            cells_text = []
+            xs, med, lo, hi, auc = [], [], [], [], []
+            for cap, cell in caps:
+                stat = steps[strategy].get(cell)
+                mine = [scores[k] for k in scores if k[0] == cell and k[1] == strategy]
+                text = _stat_text(stat)
+                if mine:
+                    text += f"; score {np.mean(mine):.2f}"
+                cells_text.append(text)
+                if stat is not None:
+                    xs.append(cap)
+                    med.append(stat.median)
+                    lo.append(stat.median - stat.lo)
+                    hi.append(stat.hi - stat.median)
+                    auc.append(np.mean(mine) if mine else np.nan)
+            out.append(f"| `{strategy}` | " + " | ".join(cells_text) + " |")
+            if xs:
+                axes[0, j].errorbar(
+                    xs, med, yerr=[lo, hi], marker="o", capsize=3, color=f"C{i}", label=strategy
+                )
+                axes[1, j].plot(xs, auc, marker="o", color=f"C{i}", label=strategy)
+        out.append("")
+        for ax in axes[:, j]:
+            ax.set_xscale("log")
+            ax.set_xlabel("replay capacity")
+            if ax.lines:
+                ax.legend(fontsize=7)
+            else:  # no finished run yet: say so instead of an empty frame
+                ax.text(0.5, 0.5, "no runs yet", ha="center", va="center", transform=ax.transAxes)
+        axes[0, j].set_ylabel("steps to convergence (median, 95% CI)")
+        axes[1, j].set_ylabel("normalised score (mean over seeds)")
+        axes[0, j].set_title(task, fontsize=10)
+    fig.tight_layout()
+    path = fig_dir / "buffer_size.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    out.append(
+        "Cells: steps to convergence as in Table 1; score = normalised score, mean over seeds."
+    )
+    out.append("")
+    out.append(f"![buffer size]({path.parent.name}/{path.name})")
+    return "\n".join(out)
+
+
+# benchmarks/bitflip.py's sweep (its defaults): Figure 1's design, so the report can say what of
+# it has not run. The budget grows with n: frames_per_bit x n up to n = 40, x growth per 10 bits
+# beyond (HER needs ~3x the frames per 10 more bits here).
+BITFLIP_NS = (10, 20, 30, 40, 50, 64)
+
+
+BITFLIP_SEEDS = (0, 1, 2)
+
+
+BITFLIP_METHODS = {"DQN": "baseline", "DQN+HER": "h"}
+
+
+BITFLIP_FRAMES_PER_BIT, BITFLIP_GROWTH = 2500, 3.0
+
+
+def bitflip_budget(
+    n: int, frames_per_bit: int = BITFLIP_FRAMES_PER_BIT, growth: float = BITFLIP_GROWTH
+) -> int:
+    """Frames for BitFlip-n: ``frames_per_bit * n``, times ``growth`` per 10 bits past 40."""
+    return int(round(frames_per_bit * n * growth ** max(0.0, (n - 40) / 10), -3))
+
+
+def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
+    """Figure 1 at the sweep's budgets (runs at other budgets, from earlier budget rules, are
+    left out), and the design's runs that have not run yet."""
+    rows = [json.loads(line) for line in Path(jsonl).read_text().splitlines() if line.strip()]
+    budgets = {n: bitflip_budget(n) for n in sorted({*BITFLIP_NS, *(r["n"] for r in rows)})}
+    rows = [r for r in rows if r["budget_frames"] == budgets[r["n"]]]
+    path = bitflip_figure(rows, fig_dir / "bitflip.png")
+    lines = [
+        "## HER's Figure 1: BitFlip-n",
+        "",
+        f"From `{jsonl}` (`python benchmarks/bitflip.py`); success = the confirmed 100-episode "
+        "rate when a run reached 0.9, else its last eval.",
+        "",
+        "| n | budget | DQN success per seed | DQN+HER success per seed | DQN+HER frames to 0.9 |",
+        "| ---: | ---: | --- | --- | --- |",
+    ]
+    for n in budgets:
+        dqn, her = (_per_seed(rows, n, s, "success") for s in BITFLIP_METHODS.values())
+        frames = _per_seed(rows, n, "h", "frames_to_0.9")
+        lines.append(f"| {n} | {budgets[n]:,} | {dqn} | {her} | {frames} |")
+    lines += ["", f"![BitFlip-n]({path.parent.name}/{path.name})"]
+    done = {(r["n"], r["strategy"], r["seed"]) for r in rows}
+    missing = []
+    for n in BITFLIP_NS:
+        for name, strategy in BITFLIP_METHODS.items():
+            seeds = [s for s in BITFLIP_SEEDS if (n, strategy, s) not in done]
+            if seeds:
+                missing.append(f"{name} n={n} seeds {', '.join(map(str, seeds))}")
+    if missing:
+        lines += [
+            "",
+            f"Not run yet: {'; '.join(missing)}. `python benchmarks/bitflip.py` runs them "
+            "(and skips the runs above).",
+        ]
+    return "\n".join(lines)
+
+
+def _per_seed(rows: list[dict], n: int, strategy: str, field: str) -> str:
+    """One field of the runs of (n, strategy), seed by seed: "0.93 / 0.95 / -"."""
+    mine = sorted(
+        (r for r in rows if r["n"] == n and r["strategy"] == strategy), key=lambda r: r["seed"]
+    )
+    if not mine:
+        return "not run"
+    fmt = "{:.2f}" if field == "success" else "{:,}"
+    return " / ".join("-" if r[field] is None else fmt.format(r[field]) for r in mine)
+
+
+def convergence_section(design: Design, runs, seeds) -> list[str]:
+    """Table 1: episodes, env steps and env steps to stable convergence, per cell."""
+    return [
+        "## Convergence (the seed paper's Table 1)",
+        "",
+        "Each cell: median over seeds [an interval for the median] (its exact coverage: the "
+        "binomial probability that the population median lies in it; [min, max] where the seeds "
+        "are too few to reach 95%) and the seeds that converged (an eval "
+        "reaching the task's threshold, confirmed over fresh episodes). "
+        f"{MARK}: a run that did not converge counts at its budget. N/A: the study does not run "
+        "the strategy on that cell (no goal version of the task)."
+        + (
+            " The seed paper's columns (one seed, CartPole-v0 solved at 200, LunarLander-v2; N/A "
+            "there = not run or did not converge) are beside ours."
+            if seeds and any(c in SEED_COLUMNS for c in design.cells)
+            else ""
+        ),
+        "",
+        f"### {UNITS['episodes'].capitalize()}",
+        "",
+        convergence_table(design, runs, "episodes", seeds),
+        "",
+        f"### {UNITS['steps'].capitalize()}",
+        "",
+        convergence_table(design, runs, "steps"),
+        "",
+        f"### {UNITS['stable'].capitalize()}",
+        "",
+        "To the first eval from which every later eval of the run reaches the threshold (no "
+        "confirmation run); a run whose last eval is below it counts at its budget.",
+        "",
+        convergence_table(design, runs, "stable"),
+        "",
+    ]
+
+
+def weights_section(design: Design, runs, fig_dir: Path) -> list[str]:
+    """PER's importance weights per cell with P runs that logged them (none: no section)."""
+    parts: list[str] = []
+    weights = plot_weight_diagnostics(design, runs, fig_dir)
+    if weights:
+        parts += [
+            "## PER importance weights",
+            "",
+            "Per cell with P runs (that logged them): the mean and the smallest importance weight "
+            "of the sampled batches (`train/is_weight_mean`, `train/is_weight_min`), the median "
+            "over seeds. A mean far below 1 shrinks every update by that factor: normalised by "
+            "the buffer's largest weight (`replay.weight_norm=buffer`, TorchRL's), an audit of "
+            "this study's earlier P runs found it at ~1e-3 from their losses; the default, the "
+            "sampled batch's largest (`batch`), keeps the batch's largest weight at 1.",
+            "",
+        ]
+        for cell, path in weights:
+            parts += [f"![{cell} weights]({path.parent.name}/{path.name})", ""]
+    return parts
+
+
+def technique_section(design: Design, runs, scores, finals) -> list[str]:
+    """Each technique's effect over matched cells, then in each cell, naming where it hurts."""
+    per_cell, harms = cell_effects(design, runs, scores, finals)
+    return [
+        "## Per technique",
+        "",
+        "Score: the normalised area under the eval curve; final score: the mean of the last "
+        f"{FINAL_FRACTION:.0%} of the evals on the same scale. Steps to stable convergence: to the "
+        "first eval from which every later eval of the run is at the threshold or above (the "
+        "first crossing counts an eval that may fall back). A run that did not converge counts at "
+        "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with 5-10 seeds a "
+        "cell, a percentile bootstrap covers less than its nominal level.",
+        "",
+        technique_effects(design, runs, scores, finals),
+        "",
+        "### Per cell",
+        "",
+        "Each technique in each cell where both strategies ran (a pair of strategies that differ "
+        "by that letter alone), so that an aggregate does not hide a cell where it hurts.",
+        "",
+        per_cell,
+        "",
+        (
+            "Where the technique hurts (the score's P(with > without) CI lies below 0.5): "
+            + "; ".join(harms)
+            + "."
+        )
+        if harms
+        else "No cell where a technique's score CI lies below 0.5.",
+        "",
+    ]
+
+
+def write_report(
+    study_dir: Path, seed_table: Path | None = SEED_TABLE, bitflip: Path | None = None
+) -> Path:
+    """Write ``<study_dir>/report.md`` and ``<study_dir>/figures/``; returns the report's path."""
+    study_dir = Path(study_dir)
+    design = load_design(study_dir)
+    runs, notes = load_runs(study_dir, design)
+    fig_dir = study_dir / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    seeds = seed_table and read_seed_table(seed_table)
+    scores, randoms = normalised_scores(design, runs)
+    finals = final_scores(runs, randoms)
+    expected = sum(len(s["strategies"]) * s["seeds"] for s in design.cells.values())
+    missing = missing_runs(design, runs)
+    parts = [
+        f"# Study `{design.name}`",
+        "",
+        f"Made by `python -m chapter_trl.report {study_dir}"
+        + (f" --bitflip {bitflip}" if bitflip is not None else "")
+        + "` from the run folders under "
+        f"`{study_dir}/runs` ({len(runs)} of {expected} runs finished). Run or complete the "
+        f"study with `python recipes/study.py study={design.name}`.",
+        "",
+        *convergence_section(design, runs, seeds),
+        "## Learning curves",
+        "",
+    ]
+    for cell, path in plot_curves(design, runs, fig_dir):
+        parts += [f"![{cell}]({path.parent.name}/{path.name})", ""]
+    parts += weights_section(design, runs, fig_dir)
+    parts += [
+        "## Normalised score",
+        "",
+        "Area under the eval curve over the budget, 0 = the random policy, 1 = the threshold "
+        "(see `chapter_trl/report/stats.py`). Random policy's score per cell: "
+        + ", ".join(
+            f"{c} {v:.1f}" if v is not None else f"{c} (no run yet)" for c, v in randoms.items()
+        )
+        + ".",
+        "",
+        "## Can each cell tell strategies apart?",
+        "",
+        "Eval spacing against the spread of steps to convergence over the cell's runs: where the "
+        "spacing is above a fifth of the spread (coarse), steps to convergence partly measure "
+        "the eval grid. Kruskal-Wallis tests whether the cell's strategies differ at all (small p: "
+        "they do), on the normalised score and on steps to convergence.",
+        "",
+        resolution_table(design, runs, scores),
+        "",
+        *technique_section(design, runs, scores, finals),
+        "## Across tasks",
+        "",
+        aggregate(design, runs, scores, fig_dir),
+        "",
+    ]
+    sweep = capacity_sweep(design, runs, scores, fig_dir)
+    if sweep:
+        parts += [sweep, ""]
+    if bitflip is not None:
+        parts += [bitflip_section(bitflip, fig_dir), ""]
+    parts += ["## Missing", ""]
+    parts += [f"- {m}" for m in missing] or ["Nothing: every cell has all its seeds."]
+    if notes:
+        parts += ["", "Folders not used:", ""] + [f"- {n}" for n in notes]
+    path = study_dir / "report.md"
+    text = "\n".join(parts) + "\n"
+    atomic_write_text(path, text)
+    for figure in fig_dir.glob("*.png"):  # an earlier report's, that this one does not show
+        if f"{fig_dir.name}/{figure.name}" not in text:
+            figure.unlink()
+    return path

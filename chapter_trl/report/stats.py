@@ -1,0 +1,202 @@
+"""The report's statistics, computed from runs: per-cell medians with exact-coverage intervals,
+normalised and final scores, matched pairs for technique effects, bootstrap intervals, tests."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+
+from chapter_trl.report.io import Design, Run
+from chapter_trl.strategies import STRATEGIES, parse_strategy
+
+CI_LEVEL = 0.95
+
+
+BOOTSTRAP_REPS = 2000
+
+
+@dataclass
+class CellStat:
+    median: float
+    lo: float
+    hi: float
+    converged: int
+    n: int
+    coverage: float  # of [lo, hi] for the median, exact (``median_interval``)
+
+    @property
+    def censored(self) -> bool:
+        return self.converged < self.n
+
+
+def median_interval(values, level: float = CI_LEVEL) -> tuple[float, float, float, float]:
+    """(median, lower, upper, coverage): the distribution-free interval for the median of the
+    population the seeds come from, [x(k), x(n+1-k)] of the sorted values, and its exact coverage
+    P(k <= B <= n-k) = 1 - 2 P(B < k), B ~ Binomial(n, 1/2) (for a continuous distribution; with
+    ties, as on an eval grid, at least that). k is the largest with coverage >= ``level``; where
+    even [min, max] (k = 1) falls short of it, as for n <= 5 at 95% (n = 4: 87.5%, n = 5: 93.8%),
+    that interval is returned with its own, lower, coverage: never a level it does not reach."""
+    x = np.sort(np.asarray(values, dtype=float))
+    n = len(x)
+
+    def coverage(k: int) -> float:
+        return 1 - 2 * sum(math.comb(n, j) for j in range(k)) / 2**n
+
+    k = 1
+    while k + 1 <= (n + 1) // 2 and coverage(k + 1) >= level:
+        k += 1
+    return float(np.median(x)), float(x[k - 1]), float(x[n - k]), coverage(k)
+
+
+def cell_stats(design: Design, runs, unit: str) -> dict[str, dict[str, CellStat | None]]:
+    """{strategy: {cell: CellStat, or None where the strategy applies but nothing finished}};
+    a strategy that does not apply to a cell has no entry for it (N/A)."""
+    table: dict[str, dict[str, CellStat | None]] = {}
+    for strategy in STRATEGIES:
+        row = {}
+        for cell in design.cells:
+            if not design.applies(cell, strategy):
+                continue
+            found = [r for (c, s, _), r in sorted(runs.items()) if c == cell and s == strategy]
+            if not found:
+                row[cell] = None
+                continue
+            values = [r.to_convergence(unit) for r in found]
+            median, lo, hi, coverage = median_interval([v for v, _ in values])
+            converged = sum(not censored for _, censored in values)
+            row[cell] = CellStat(median, lo, hi, converged, len(found), coverage)
+        table[strategy] = row
+    return table
+
+
+def random_score(cell_runs: list[Run]) -> float | None:
+    if cell_runs and cell_runs[0].summary["metric"] == "success":
+        return 0.0
+    pooled = [x for r in cell_runs for x in r.random_returns]
+    return float(np.mean(pooled)) if pooled else None
+
+
+def normalised_auc(run: Run, random: float, points: int = 201) -> float:
+    """Mean over the budget of the last eval so far, 0 = ``random``, 1 = the threshold."""
+    threshold = run.summary["threshold"]
+    curve = _curve(run, np.linspace(0, run.budget, points))
+    curve = np.where(np.isnan(curve), random, curve)
+    return float(np.mean((curve - random) / (threshold - random)))
+
+
+def normalised_scores(design: Design, runs) -> tuple[dict, dict[str, float | None]]:
+    randoms = {
+        cell: random_score([r for (c, _, _), r in runs.items() if c == cell])
+        for cell in design.cells
+    }
+    scores = {
+        key: normalised_auc(run, randoms[key[0]])
+        for key, run in runs.items()
+        if randoms[key[0]] is not None
+    }
+    return scores, randoms
+
+
+def final_scores(runs, randoms: dict[str, float | None]) -> dict:
+    """Each run's final score (``Run.final_score``) on the normalised scale: 0 the random
+    policy, 1 the threshold."""
+    out = {}
+    for key, run in runs.items():
+        random = randoms[key[0]]
+        if random is not None:
+            out[key] = (run.final_score() - random) / (run.summary["threshold"] - random)
+    return out
+
+
+def _curve(run: Run, grid: np.ndarray) -> np.ndarray:
+    """The last eval so far at each grid point (NaN before the first eval)."""
+    idx = np.searchsorted(run.eval_frames, grid, side="right") - 1
+    out = np.full(len(grid), np.nan)
+    ok = idx >= 0
+    out[ok] = run.eval_scores[idx[ok]]
+    return out
+
+
+def _common_seeds(keys: list[tuple[str, str]], runs) -> list[int]:
+    sets = [{seed for (c, s, seed) in runs if (c, s) == key} for key in keys]
+    return sorted(set.intersection(*sets)) if sets else []
+
+
+def matched_pairs(design: Design, runs, scores, letter: str):
+    """(usable, skipped) for technique ``letter``: every (cell, without, with, seeds) where both
+    strategies of a cell differ by ``letter`` alone and have 2+ seeds finished in common."""
+    usable, skipped = [], 0
+    for cell, spec in design.cells.items():
+        for without in spec["strategies"]:
+            letters = parse_strategy(without)
+            if letter in letters or _strategy_name(letters | {letter}) not in spec["strategies"]:
+                continue
+            with_ = _strategy_name(letters | {letter})
+            seeds = _common_seeds([(cell, without), (cell, with_)], runs)
+            if len(seeds) >= 2 and all(
+                (cell, s, seed) in scores for s in (without, with_) for seed in seeds
+            ):
+                usable.append((cell, without, with_, seeds))
+            else:
+                skipped += 1
+    return usable, skipped
+
+
+def _kruskal_p(cell_runs, strategies, value) -> str:
+    """Kruskal-Wallis p-value over the strategies with 2+ runs; n/a when fewer than 2 such, or
+    every value is the same."""
+    from scipy.stats import kruskal
+
+    groups = [[value(r) for r in cell_runs if r.strategy == s] for s in strategies]
+    groups = [[x for x in g if x is not None] for g in groups]
+    groups = [g for g in groups if len(g) >= 2]
+    if len(groups) < 2 or len({x for g in groups for x in g}) < 2:
+        return "n/a"
+    return f"{kruskal(*groups).pvalue:.2g}"
+
+
+@contextmanager
+def rliable_draws(seed: int = 0):
+    """rliable's bootstraps draw their indices from numpy's global RNG (``np.random.choice``),
+    not from the ``random_state`` they are given: seed it for each bootstrap, so that a report
+    is the same every time it is made, and put it back after. Also silences arch's notice on
+    ``random_state``."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        np.random.set_state(state)
+
+
+def _interval(scores, func) -> tuple[float, float, float]:
+    """(point, lower, upper) of ``func`` with rliable's stratified bootstrap (95%, seeded).
+    ``scores``: a runs x tasks matrix, or a tuple of them (resampled independently)."""
+    from rliable import library as rly
+
+    with rliable_draws():
+        point, ci = rly.get_interval_estimates(
+            {"x": scores},
+            lambda *m: np.array([func(*m)]),
+            reps=BOOTSTRAP_REPS,
+            random_state=np.random.RandomState(0),
+        )
+    lo, hi = np.ravel(ci["x"])
+    return float(np.ravel(point["x"])[0]), float(lo), float(hi)
+
+
+def _matched(usable, n: int, side: int, value) -> np.ndarray:
+    """seeds x matched cells of ``value(cell, strategy, seed)``; side 0 = without, 1 = with."""
+    return np.array(
+        [[value(c, pair[side], seeds[k]) for c, *pair, seeds in usable] for k in range(n)]
+    )
+
+
+def _strategy_name(letters: frozenset[str]) -> str:
+    return next(s for s in STRATEGIES if parse_strategy(s) == letters)
