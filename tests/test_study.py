@@ -326,3 +326,12 @@ def test_a_finished_run_without_its_plot_gets_it_on_the_next_pass(tmp_path):
     assert "finished earlier, skipped" in run_job(study, "CartPole-v1", "baseline", 0)
     assert plot.exists() and plot.stat().st_size > 0
     assert abs(len(plot.read_bytes()) - len(drawn)) < 0.05 * len(drawn)  # the same curve
+
+
+@pytest.mark.parametrize("value", ["0", "two"])
+def test_a_bad_job_count_is_named_before_the_sweep(tmp_path, value):
+    proc = _study(tmp_path, f"hydra.launcher.n_jobs={value}")
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1
+    assert f"error: hydra.launcher.n_jobs='{value}' is not allowed" in out, out[-2000:]
+    assert "Traceback" not in out and not (tmp_path / "study" / "runs").exists()

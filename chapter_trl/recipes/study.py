@@ -18,8 +18,26 @@ from chapter_trl.study import run_job, stop_on_signals, stopping
 def main():
     """The sweep; a stop signal (SIGTERM, Ctrl-C) lets the running runs checkpoint, starts no
     other, and ends the study with status 1 (the same command resumes it)."""
+    check_launcher_overrides(sys.argv[1:])
     stop_on_signals()
     sweep()
+
+
+def check_launcher_overrides(args: list[str]) -> None:
+    """What hydra's launcher would only reject after the sweep starts, with a raw error:
+    ``hydra.launcher.n_jobs=0`` (joblib: a positive count, or -1 for every core)."""
+    for arg in args:
+        key, _, value = arg.lstrip("+~").partition("=")
+        if key == "hydra.launcher.n_jobs":
+            try:
+                ok = int(value) != 0
+            except ValueError:
+                ok = False
+            if not ok:
+                sys.exit(
+                    f"error: hydra.launcher.n_jobs={value!r} is not allowed; it must be a "
+                    "positive number of jobs at a time (or -1: one per core)"
+                )
     if stopping():
         sys.exit("the study was stopped by a signal; the same command resumes it")
 
