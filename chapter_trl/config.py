@@ -322,21 +322,12 @@ def _check_eval_and_logging(cfg: DictConfig) -> None:
 
 
 def _check_replay(cfg: DictConfig) -> None:
-    """The replay keys whose meaning depends on the rest of the config (make_replay_buffer
-    checks the others): named as the user wrote them, before the loop scales n_latest by the
-    number of envs or reads beta_steps=0 as unset."""
+    """replay.n_latest as the user wrote it, before the loop scales it by the number of envs
+    (make_replay_buffer checks the other replay keys, and sees only the product)."""
     from chapter_trl.strategies import parse_strategy
 
     r, n_envs = cfg.replay, cfg.collector.n_envs
-    letters = parse_strategy(r.strategy)
-    if "p" in letters:
-        _require(
-            r.beta_steps is None or r.beta_steps >= 1,
-            "replay.beta_steps",
-            r.beta_steps,
-            "null (anneal over the run's updates) or >= 1",
-        )
-    if "c" in letters:
+    if "c" in parse_strategy(r.strategy):
         _require(
             r.n_latest >= 1 and r.n_latest * n_envs < r.batch_size,
             "replay.n_latest",

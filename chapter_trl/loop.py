@@ -58,7 +58,7 @@ def build_replay_buffer(cfg: DictConfig, task):
         alpha=r.alpha,
         beta=r.beta,
         beta_final=r.beta_final,
-        beta_steps=r.beta_steps or expected_updates(cfg),
+        beta_steps=expected_updates(cfg) if r.beta_steps is None else r.beta_steps,
         eps=r.eps,
         prioritization=r.prioritization,
         weight_norm=r.weight_norm,

@@ -115,14 +115,19 @@ class RunLogger:
                 logger.experiment.finish()
 
 
+def read_scalar_rows(path: Path) -> list[tuple[float, float]]:
+    """(step, value) rows of one logged scalar (TorchRL's CSVLogger: ``step,value`` lines)."""
+    rows = [line.split(",") for line in Path(path).read_text().splitlines()]
+    return [(float(step), float(value)) for step, value in (r for r in rows if len(r) == 2)]
+
+
 def history_from_csvs(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
     """The curves a run logged, read back from its CSVs (``logs/scalars/<name>.csv``)."""
     history = {}
     scalars = Path(run_dir) / "logs" / "scalars"
     for path in sorted(scalars.rglob("*.csv")):
-        rows = [line.split(",") for line in path.read_text().splitlines() if line.count(",") == 1]
         name = str(path.relative_to(scalars).with_suffix(""))
-        history[name] = [(int(float(step)), float(value)) for step, value in rows]
+        history[name] = [(int(step), value) for step, value in read_scalar_rows(path)]
     return history
 
 

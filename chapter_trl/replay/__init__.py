@@ -17,7 +17,6 @@ from torchrl.envs.transforms import Transform
 
 from chapter_trl.replay.buffer import ReplayBuffer
 from chapter_trl.replay.samplers import (
-    WEIGHT_NORMS,
     AnnealedPrioritizedSampler,
     BetaSchedule,
     CombinedSampler,
@@ -139,18 +138,17 @@ def _per_sampler(
     for key, value in (("replay.beta", beta), ("replay.beta_final", beta_final)):
         _check(0 <= value <= 1, key, value, "in [0, 1]")
     _check(eps > 0, "replay.eps", eps, "> 0")
-    _check(beta_steps is None or beta_steps > 0, "replay.beta_steps", beta_steps, "None or > 0")
+    _check(
+        beta_steps is None or beta_steps >= 1,
+        "replay.beta_steps",
+        beta_steps,
+        "None (anneal over the run's updates) or >= 1",
+    )
     _check(
         prioritization in PRIORITIZATIONS,
         "replay.prioritization",
         prioritization,
         f"one of {', '.join(PRIORITIZATIONS)}",
-    )
-    _check(
-        weight_norm in WEIGHT_NORMS,
-        "replay.weight_norm",
-        weight_norm,
-        f"one of {', '.join(WEIGHT_NORMS)}",
     )
     per = AnnealedPrioritizedSampler if prioritization == "proportional" else RankPrioritizedSampler
     schedule = BetaSchedule(beta, beta_final, beta_steps)

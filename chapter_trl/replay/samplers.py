@@ -273,6 +273,11 @@ class CombinedSampler(Sampler):
         return f"CombinedSampler(base={self.base!r}, n_latest={self.n_latest})"
 
 
+def _rank_mass(size: int, alpha: float) -> np.ndarray:
+    """Cumulative rank mass: element k is sum_{r=1}^{k+1} r^-alpha."""
+    return np.cumsum(np.arange(1, size + 1, dtype=np.float64) ** -alpha)
+
+
 class RankPrioritizedSampler(Sampler):
     """Rank-based prioritized replay (Schaul et al. 2015, section 3.3), which TorchRL, SB3 and
     Tianshou do not have: P(i) = rank(i)^-alpha / sum_k k^-alpha, rank 1 = the largest |TD error|.
@@ -311,7 +316,7 @@ class RankPrioritizedSampler(Sampler):
         self._eps, self.sort_every = eps, sort_every
         # cumulative rank mass: _cum[k] = sum_{r=1}^{k+1} r^-alpha (room for the duplicates)
         size = 2 * max_capacity + 64
-        self._cum = np.cumsum(np.arange(1, size + 1, dtype=np.float64) ** -alpha)
+        self._cum = _rank_mass(size, alpha)
         self._empty()
 
     def _empty(self) -> None:
@@ -430,7 +435,7 @@ class RankPrioritizedSampler(Sampler):
         alpha = state_dict.get("alpha", self._alpha)  # checkpoints before alpha was saved
         if alpha != self._alpha:
             self._alpha = alpha
-            self._cum = np.cumsum(np.arange(1, len(self._cum) + 1, dtype=np.float64) ** -alpha)
+            self._cum = _rank_mass(len(self._cum), alpha)
 
     def dumps(self, path) -> None:
         Path(path).mkdir(parents=True, exist_ok=True)

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from chapter_trl.runlog import read_scalar_rows
 from chapter_trl.strategies import STRATEGIES, parse_strategy
 
 SEED_TABLE = Path(__file__).parents[1] / "reference" / "seed_table1.csv"
@@ -78,8 +79,7 @@ def read_scalar(folder: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
     path = folder / "logs" / "scalars" / f"{name}.csv"
     if not path.exists():
         return np.zeros(0), np.zeros(0)
-    rows = [r for r in csv.reader(path.open()) if len(r) == 2]
-    data = np.array([[float(a), float(b)] for a, b in rows]).reshape(-1, 2)
+    data = np.array(read_scalar_rows(path)).reshape(-1, 2)
     return data[:, 0], data[:, 1]
 
 
