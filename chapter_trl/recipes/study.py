@@ -21,6 +21,8 @@ def main():
     check_launcher_overrides(sys.argv[1:])
     stop_on_signals()
     sweep()
+    if stopping():
+        sys.exit("the study was stopped by a signal; the same command resumes it")
 
 
 def check_launcher_overrides(args: list[str]) -> None:
@@ -38,8 +40,6 @@ def check_launcher_overrides(args: list[str]) -> None:
                     f"error: hydra.launcher.n_jobs={value!r} is not allowed; it must be a "
                     "positive number of jobs at a time (or -1: one per core)"
                 )
-    if stopping():
-        sys.exit("the study was stopped by a signal; the same command resumes it")
 
 
 @hydra.main(config_path="../conf", config_name="study", version_base="1.3")
