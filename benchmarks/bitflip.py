@@ -30,15 +30,44 @@ from results import RESUMABLE, Results, exit_if_stopped
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.config import load_config
 from chapter_trl.loop import train
-from chapter_trl.report import (
-    BITFLIP_FRAMES_PER_BIT,
-    BITFLIP_GROWTH,
-    BITFLIP_NS,
-    BITFLIP_SEEDS,
-    bitflip_budget,
-    bitflip_figure,
-)
-from chapter_trl.report import BITFLIP_METHODS as STRATEGIES
+from chapter_trl.plotting import bitflip_figure
+from chapter_trl.runlog import atomic_write_text
+
+# Figure 1's design (the defaults): written beside the results (``bitflip.design.json``) so the
+# report can say what of it has not run. The budget grows with n: frames_per_bit x n up to
+# n = 40, x growth per 10 bits beyond (HER needs ~3x the frames per 10 more bits here).
+BITFLIP_NS = (10, 20, 30, 40, 50, 64)
+BITFLIP_SEEDS = (0, 1, 2)
+STRATEGIES = {"DQN": "baseline", "DQN+HER": "h"}
+BITFLIP_FRAMES_PER_BIT, BITFLIP_GROWTH = 2500, 3.0
+
+
+def bitflip_budget(
+    n: int, frames_per_bit: int = BITFLIP_FRAMES_PER_BIT, growth: float = BITFLIP_GROWTH
+) -> int:
+    """Frames for BitFlip-n: ``frames_per_bit * n``, times ``growth`` per 10 bits past 40."""
+    return int(round(frames_per_bit * n * growth ** max(0.0, (n - 40) / 10), -3))
+
+
+def write_design(out: Path, ns, seeds, frames_per_bit: int, growth: float) -> Path:
+    """``<out>.design.json``: the sweep (the default design and whatever n and seeds this command
+    adds to it), each n's budget under this command's budget rule."""
+    ns = sorted({*BITFLIP_NS, *ns})
+    design = {
+        "command": "python benchmarks/bitflip.py",
+        "ns": ns,
+        "seeds": sorted({*BITFLIP_SEEDS, *seeds}),
+        "methods": STRATEGIES,
+        "frames_per_bit": frames_per_bit,
+        "growth": growth,
+        "budgets": {str(n): bitflip_budget(n, frames_per_bit, growth) for n in ns},
+    }
+    path = out.with_suffix(".design.json")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(design, indent=1) + "\n"
+    if not path.exists() or path.read_text() != text:
+        atomic_write_text(path, text)
+    return path
 
 
 def run(n: int, strategy: str, seed: int, frames: int, run_root: Path) -> dict:
@@ -96,6 +125,7 @@ def main() -> None:
     torch.set_num_threads(1)
 
     results = Results(args.out, key=("n", "strategy", "seed", "budget_frames"))
+    write_design(args.out, args.ns, args.seeds, args.frames_per_bit, args.growth)
     for n in args.ns:
         for name in args.methods:
             strategy = STRATEGIES[name]

@@ -1,12 +1,10 @@
 """The training-data collector: ``n_envs`` gymnasium envs stepped in lock-step, in batches.
 
 Why not TorchRL's ``Collector`` over a ``GymWrapper``: in the DQN CartPole run of
-``benchmarks/breakdown.py`` it cost (with the loop's bookkeeping) ~1,300 us per frame, policy
-included (TorchRL's ``TransformedEnv._step`` and the TensorDict bookkeeping of every step, and
-~320 us for the ``TensorDictSequential`` policy), where this collector costs ~170 us (policy
-~85 us; ``benchmarks/results/breakdown.txt``). TorchRL's
-batched envs amortise little of it on two cores (measured when this was written: ``SerialEnv`` of
-4 / 8 CartPoles 4.2k / 4.9k frames/s with a random policy, against 3.5k for one env). This
+``benchmarks/breakdown.py`` its per-frame cost (TorchRL's ``TransformedEnv._step``, the
+TensorDict bookkeeping of every step and the ``TensorDictSequential`` policy) was several times
+this collector's (README, Speed, names the figures and the machine). TorchRL's batched envs
+(``SerialEnv``) amortise little of it on two cores. This
 collector keeps the per-step work to numpy writes into preallocated arrays and one policy call,
 and builds one TensorDict per batch.
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from chapter_trl.envs.tasks import get_task
 from chapter_trl.runlog import WANDB_MODES
 from chapter_trl.schema import register
-from chapter_trl.tasks import get_task
 
 register()  # the recipes' defaults lists name the schemas
 
@@ -89,7 +89,12 @@ def tuned_overrides(name: str, cfg: DictConfig) -> list[str]:
     path = tuned_file(name, cfg)
     if path is None:
         return []
-    flat = flatten(OmegaConf.to_container(OmegaConf.load(path), resolve=True))
+    values = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    if set(values) == {"same_as"}:  # another task's file, whose values the zoo repeats
+        same = path.with_name(f"{values['same_as']}.yaml")
+        _require(same.exists(), f"same_as (in {path})", values["same_as"], "a tuned file's name")
+        values = OmegaConf.to_container(OmegaConf.load(same), resolve=True)
+    flat = flatten(values)
     values = [f"{key}={override_value(value)}" for key, value in flat.items()]
     return [*values, f"tuned={path.stem}"]
 

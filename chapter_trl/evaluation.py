@@ -11,7 +11,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from chapter_trl.envs import make_gym_env
-from chapter_trl.tasks import Task
+from chapter_trl.envs.tasks import Task
 
 
 @dataclass

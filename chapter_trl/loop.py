@@ -24,6 +24,7 @@ from chapter_trl.checkpoint import read_checkpoint, remove_checkpoints, write_ch
 from chapter_trl.collector import NOT_STORED, EnvCollector
 from chapter_trl.config import build_component, to_yaml, validate
 from chapter_trl.envs import make_env, make_gym_env
+from chapter_trl.envs.tasks import GOAL_TASK_EXAMPLES, get_task
 from chapter_trl.evaluation import Convergence, EvalSchedule, Evaluator
 from chapter_trl.machine import cpu_info
 from chapter_trl.replay import (
@@ -36,7 +37,6 @@ from chapter_trl.replay import (
 )
 from chapter_trl.rundir import resolve_run_dir
 from chapter_trl.runlog import RunLogger, atomic_write_text
-from chapter_trl.tasks import GOAL_TASK_EXAMPLES, get_task
 
 
 def expected_updates(cfg: DictConfig) -> int:

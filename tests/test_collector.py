@@ -10,7 +10,7 @@ from tensordict import TensorDict
 
 from chapter_trl.collector import EnvCollector
 from chapter_trl.envs import make_gym_env
-from chapter_trl.tasks import get_task
+from chapter_trl.envs.tasks import get_task
 
 
 class RandomPolicy(torch.nn.Module):

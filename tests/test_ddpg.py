@@ -7,8 +7,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from chapter_trl.algos import ddpg
 from chapter_trl.envs import make_env
+from chapter_trl.envs.tasks import get_task
 from chapter_trl.loop import train
-from chapter_trl.tasks import get_task
 
 
 def _agent(cfg):

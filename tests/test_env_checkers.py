@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 from torchrl.envs.utils import check_env_specs
 
 from chapter_trl.envs import make_env, make_gym_env
-from chapter_trl.tasks import TASKS, get_task
+from chapter_trl.envs.tasks import TASKS, get_task
 
 ROBOTICS = importlib.util.find_spec("gymnasium_robotics") is not None
 

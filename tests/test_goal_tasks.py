@@ -6,8 +6,8 @@ import torch
 
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.envs import make_env
+from chapter_trl.envs.tasks import get_task
 from chapter_trl.loop import train
-from chapter_trl.tasks import get_task
 
 GOAL_TASKS = [
     "BitFlip-6",

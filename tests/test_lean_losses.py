@@ -15,7 +15,7 @@ from chapter_trl.algos.lean import (
     LeanTD3Loss,
 )
 from chapter_trl.envs import make_env
-from chapter_trl.tasks import get_task
+from chapter_trl.envs.tasks import get_task
 
 B = 32
 
@@ -241,7 +241,7 @@ def test_a_lean_loss_refuses_an_estimator_it_does_not_mirror(recipe, dqn_cfg, dd
 
     from chapter_trl.algos import ddpg, dqn
     from chapter_trl.envs import make_env
-    from chapter_trl.tasks import get_task
+    from chapter_trl.envs.tasks import get_task
 
     make = dqn_cfg if recipe == "dqn" else ddpg_cfg
     extra = [] if recipe == "dqn" else [f"algo={recipe}", "task=Pendulum-v1"]

@@ -240,11 +240,24 @@ def test_step_ticks_read_in_thousands():
     ]
 
 
+def _benchmark(name: str):
+    """A script of ``benchmarks/`` as a module (they import their siblings by name)."""
+    import importlib
+    import sys
+
+    folder = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    return importlib.import_module(name)
+
+
 def test_bitflip_section_shows_the_sweeps_budgets_and_lists_what_has_not_run(tmp_path):
     """Figure 1 from bitflip.py's JSON lines: per n the runs at the sweep's budget (375k at
     n = 50: 2,500 x 50 x 3), seed by seed; earlier budgets left out; the design's missing runs
-    listed with the command that runs them."""
+    listed with the command that runs them. The design is the one the benchmark writes."""
     from chapter_trl.report import bitflip_section
+
+    bitflip = _benchmark("bitflip")
 
     def row(n, strategy, seed, budget, success, frames=None):
         return {
@@ -270,6 +283,9 @@ def test_bitflip_section_shows_the_sweeps_budgets_and_lists_what_has_not_run(tmp
     ]
     jsonl = tmp_path / "bitflip.jsonl"
     jsonl.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.raises(FileNotFoundError, match="bitflip.design.json is missing"):
+        bitflip_section(jsonl, tmp_path)
+    bitflip.write_design(jsonl, [50], [1], 2500, 3.0)
     text = bitflip_section(jsonl, tmp_path)
     assert "| 50 | 375,000 | not run | 0.91 / 0.95 | 180,000 / 170,000 |" in text
     assert "| 40 | 100,000 | 0.00 | not run | not run |" in text

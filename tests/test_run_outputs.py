@@ -81,8 +81,8 @@ def test_convergence_needs_the_confirmation():
 
 def test_evaluator_runs_whole_greedy_episodes(dqn_cfg):
     from chapter_trl.envs import make_env
+    from chapter_trl.envs.tasks import get_task
     from chapter_trl.evaluation import Evaluator
-    from chapter_trl.tasks import get_task
 
     task = get_task("MountainCar-v0")
     agent = make_agent(dqn_cfg(), make_env(task, 0))

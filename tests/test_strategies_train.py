@@ -4,9 +4,9 @@ import pytest
 import torch
 
 from chapter_trl.algos.dqn import make_agent
+from chapter_trl.envs.tasks import get_task
 from chapter_trl.loop import build_replay_buffer, train
 from chapter_trl.replay import STRATEGIES
-from chapter_trl.tasks import get_task
 
 
 @pytest.mark.parametrize("n_envs", [1, 4])

@@ -5,7 +5,7 @@ from tensordict import TensorDict
 
 from chapter_trl.algos.dqn import make_loss, make_model
 from chapter_trl.envs import make_env
-from chapter_trl.tasks import get_task
+from chapter_trl.envs.tasks import get_task
 
 
 def test_time_limit_is_truncation_not_termination():

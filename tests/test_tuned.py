@@ -8,7 +8,10 @@ from chapter_trl.config import TUNED_DIR, ConfigError, flatten, load_config
 
 
 def tuned_values(recipe, task):
-    return flatten(OmegaConf.to_container(OmegaConf.load(TUNED_DIR / recipe / f"{task}.yaml")))
+    values = OmegaConf.to_container(OmegaConf.load(TUNED_DIR / recipe / f"{task}.yaml"))
+    if "same_as" in values:  # a file that says another task's values are its own
+        return tuned_values(recipe, values["same_as"])
+    return flatten(values)
 
 
 def value(cfg, key):
@@ -51,3 +54,20 @@ def test_none_and_tasks_without_a_file_keep_the_recipe_defaults():
 def test_unknown_tuned_file_is_refused_naming_the_choices():
     with pytest.raises(ConfigError, match=r"tuned='nope'.*auto, none or one of .*MountainCar-v0"):
         load_config("dqn", ["tuned=nope"])
+
+
+def test_a_file_can_take_another_tasks_values_and_a_bad_name_is_refused(tmp_path, monkeypatch):
+    """LunarLander-v3's file is ``same_as: Acrobot-v1`` (the zoo repeats the values): the run
+    gets Acrobot's values but records its own file; a ``same_as`` naming no file is refused."""
+    import chapter_trl.config as config
+
+    lunar = load_config("dqn", ["task=LunarLander-v3"])
+    acrobot = tuned_values("dqn", "Acrobot-v1")
+    assert OmegaConf.load(TUNED_DIR / "dqn" / "LunarLander-v3.yaml").same_as == "Acrobot-v1"
+    assert lunar.tuned == "LunarLander-v3"
+    assert {key: value(lunar, key) for key in acrobot} == acrobot
+    (tmp_path / "dqn").mkdir()
+    (tmp_path / "dqn" / "CartPole-v1.yaml").write_text("same_as: Nope-v0\n")
+    monkeypatch.setattr(config, "TUNED_DIR", tmp_path)
+    with pytest.raises(ConfigError, match=r"same_as \(in .*CartPole-v1.yaml\)='Nope-v0'"):
+        load_config("dqn", ["task=CartPole-v1"])

@@ -83,7 +83,7 @@ class ConcatMLP(MLP):
 class FusedAdam(torch.optim.Adam):
     """``torch.optim.Adam(fused=True)`` whose ``step`` calls the fused kernel directly.
 
-    ``Optimizer.step`` spends ~100-150 us a call here in Python around a ~100 us kernel (hooks,
+    ``Optimizer.step`` spends about as long in Python as in its kernel at these sizes (hooks,
     profiler records, regrouping the state); with one parameter group on one device, plain Adam
     (no amsgrad, maximize or decoupled weight decay) and every parameter with a gradient, this
     does what it does (``step += 1``, then
@@ -132,8 +132,8 @@ class FusedAdam(torch.optim.Adam):
         )
         return None
 
-    # Optimizer.__init__ wraps a subclass's ``step`` in its hook/profiler wrapper (~75 us a call
-    # here) unless it is marked as already wrapped; step hooks are not supported on this class
+    # Optimizer.__init__ wraps a subclass's ``step`` in its hook/profiler wrapper (the cost this
+    # class removes) unless it is marked as already wrapped; step hooks are not supported here
     step.hooked = True
 
     def load_state_dict(self, state_dict) -> None:
@@ -151,7 +151,7 @@ def make_adam(params, lr: float) -> torch.optim.Adam:
 
 def clip_grad_norm(params: list[torch.Tensor], max_norm: float) -> None:
     """``torch.nn.utils.clip_grad_norm_`` (2-norm over all gradients, scaled by
-    ``min(1, max_norm / (norm + 1e-6))``) in four foreach ops, without its ~70 us of wrappers."""
+    ``min(1, max_norm / (norm + 1e-6))``) in four foreach ops, without its per-call wrappers."""
     grads = [p.grad for p in params if p.grad is not None]
     norm = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads)))
     torch._foreach_mul_(grads, (max_norm / (norm + 1e-6)).clamp_(max=1.0))
@@ -176,8 +176,8 @@ class Agent:
     n_updates: int = field(default=0, init=False)
 
     def __post_init__(self):
-        # walking a TorchRL loss's module tree for its parameters costs ~0.3 ms: once, not per
-        # update. Every optimizer's parameters are among these.
+        # walking a TorchRL loss's module tree for its parameters costs as much as a small
+        # update: once, not per update. Every optimizer's parameters are among these.
         self._params = [p for p in self.loss.parameters() if p.requires_grad]
         optimized = {
             id(p) for o in self.optimizers.values() for g in o.param_groups for p in g["params"]
@@ -201,7 +201,7 @@ class Agent:
             if k.startswith("loss") and self.n_updates % self.loss_every.get(k, 1) == 0
         ]
         loss = sum(out[k].mean() for k in active)
-        for p in self._params:  # Optimizer.zero_grad(set_to_none=True), without its ~60 us wrappers
+        for p in self._params:  # Optimizer.zero_grad(set_to_none=True), without its wrappers
             p.grad = None
         loss.backward()
         if self.max_grad_norm:
@@ -246,7 +246,7 @@ class Agent:
 
     def explore_step(self, frames: int) -> None:
         """Anneal the exploration noise by ``frames`` frames. TorchRL's modules step one frame at
-        a time in Python (~25 us each); once the value has reached its end (they clamp to it),
+        a time in Python (a call per frame); once the value has reached its end (they clamp to it),
         stepping changes nothing, so it is skipped."""
         x = self.exploration
         if x is None:

@@ -67,9 +67,9 @@ class EpsilonGreedyQPolicy(TensorDictModuleBase):
     """The exploring policy: QValueActor's greedy action, replaced with probability eps by a
     uniform one (TorchRL's EGreedyModule, whose annealed ``eps`` this reads).
 
-    Computed on tensors because the collector calls it once per env step: TorchRL's
-    ``TensorDictSequential(QValueActor, EGreedyModule)`` costs ~320 us a call at batch 1 here,
-    this ~85 us (``benchmarks/results/breakdown.txt``).
+    Computed on tensors because the collector calls it once per env step, where TorchRL's
+    ``TensorDictSequential(QValueActor, EGreedyModule)`` costs several times as much at batch 1
+    (README, Speed; ``benchmarks/breakdown.py`` measures both).
     """
 
     def __init__(self, actor: QValueActor, explore: EGreedyModule, n_actions: int):

@@ -3,8 +3,8 @@
 Why: at this project's sizes (batch 64-256, MLPs of 2 x 256-400 units, one CPU thread) a
 TorchRL loss call is mostly overhead: every forward swaps parameter TensorDicts into the modules
 (``to_module``), copies and selects TensorDicts and runs the value estimator's TensorDict
-machinery. In the DQN CartPole run of ``benchmarks/breakdown.py`` ``DQNLoss.forward`` took
-~1.5 ms a call and this subclass's ~0.6 ms (``benchmarks/results/breakdown.txt``). These
+machinery; ``benchmarks/breakdown.py`` times the loss forward of a run either way
+(``loss.lean=false`` runs TorchRL's). These
 subclasses keep everything else of TorchRL's losses (parameters, target parameters, value
 estimator and its gamma, tensor keys, state dicts, the target updaters) and replace ``forward``
 with the same arithmetic done directly on the parameter tensors, which are looked up once: the
@@ -64,8 +64,8 @@ def run_layers(layers: Layers, x: torch.Tensor, low: torch.dtype | None = None) 
 
     ``low`` (e.g. ``torch.bfloat16``): the large hidden layers multiply in that dtype (inputs and
     weights cast, float32 accumulation inside the kernel, gradients back in float32 for the
-    float32 weights), every other layer and the output in float32. On a CPU with AMX a 256x400 @
-    400x300 matmul takes ~60 us in bfloat16 against ~330 us in float32.
+    float32 weights), every other layer and the output in float32. On a CPU with AMX a bfloat16
+    matmul of the hidden layers' size is several times faster than float32's (README, Speed).
     """
     last = len(layers) - 1
     for i, (w, b) in enumerate(layers):

@@ -176,8 +176,8 @@ class HindsightReplayBuffer(_Hindsight):
         self.relabel_fraction = k / (k + 1)
         self._capacity = self._storage.max_size
         self._n_written = 0
-        # Bookkeeping lives in numpy (a 1-transition write costs ~20 us there, ~150 us as torch
-        # ops); sampling reads it through zero-copy torch views.
+        # Bookkeeping lives in numpy (a 1-transition write is several times cheaper there than
+        # as torch ops); sampling reads it through zero-copy torch views.
         self._first = np.full(self._capacity, -1, dtype=np.int64)
         self._last = np.full(self._capacity, -1, dtype=np.int64)
         self._ep_first = torch.from_numpy(self._first)
@@ -264,7 +264,7 @@ class HindsightReplayBuffer(_Hindsight):
     # --- sampling ------------------------------------------------------------------------------
     def _sample(self, batch_size: int) -> tuple[Any, dict]:
         data, info = super()._sample(batch_size)
-        # index arithmetic in numpy: ~1 us an op where torch takes ~5 us at batch 256
+        # index arithmetic in numpy: at batch 256 a torch op's dispatch costs more than the work
         slots = torch.as_tensor(info["index"]).reshape(-1).numpy()
         last = self._last[slots]
         u = _uniform(2 * slots.size)  # one draw for "relabel?", one for "which goal"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from chapter_trl.plotting import pyplot
+from chapter_trl.plotting import bitflip_figure, pyplot
 from chapter_trl.report.io import (
     FINAL_FRACTION,
     SEED_TABLE,
@@ -20,7 +20,6 @@ from chapter_trl.report.io import (
 )
 from chapter_trl.report.plots import (
     _plot_profiles,
-    bitflip_figure,
     plot_curves,
     plot_weight_diagnostics,
 )
@@ -328,34 +327,14 @@ def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
     return "\n".join(out)
 
 
-# benchmarks/bitflip.py's sweep (its defaults): Figure 1's design, so the report can say what of
-# it has not run. The budget grows with n: frames_per_bit x n up to n = 40, x growth per 10 bits
-# beyond (HER needs ~3x the frames per 10 more bits here).
-BITFLIP_NS = (10, 20, 30, 40, 50, 64)
-
-
-BITFLIP_SEEDS = (0, 1, 2)
-
-
-BITFLIP_METHODS = {"DQN": "baseline", "DQN+HER": "h"}
-
-
-BITFLIP_FRAMES_PER_BIT, BITFLIP_GROWTH = 2500, 3.0
-
-
-def bitflip_budget(
-    n: int, frames_per_bit: int = BITFLIP_FRAMES_PER_BIT, growth: float = BITFLIP_GROWTH
-) -> int:
-    """Frames for BitFlip-n: ``frames_per_bit * n``, times ``growth`` per 10 bits past 40."""
-    return int(round(frames_per_bit * n * growth ** max(0.0, (n - 40) / 10), -3))
-
-
 def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
     """Figure 1 at the sweep's budgets (runs at other budgets, from earlier budget rules, are
-    left out), and the design's runs that have not run yet."""
+    left out), and the design's runs that have not run yet. The design is the one
+    ``benchmarks/bitflip.py`` wrote beside its results (``bitflip.design.json``)."""
     rows = [json.loads(line) for line in Path(jsonl).read_text().splitlines() if line.strip()]
-    budgets = {n: bitflip_budget(n) for n in sorted({*BITFLIP_NS, *(r["n"] for r in rows)})}
-    rows = [r for r in rows if r["budget_frames"] == budgets[r["n"]]]
+    design = read_bitflip_design(jsonl)
+    budgets = dict(sorted((int(n), frames) for n, frames in design["budgets"].items()))
+    rows = [r for r in rows if budgets.get(r["n"]) == r["budget_frames"]]
     path = bitflip_figure(rows, fig_dir / "bitflip.png")
     lines = [
         "## HER's Figure 1: BitFlip-n",
@@ -367,15 +346,15 @@ def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
         "| ---: | ---: | --- | --- | --- |",
     ]
     for n in budgets:
-        dqn, her = (_per_seed(rows, n, s, "success") for s in BITFLIP_METHODS.values())
+        dqn, her = (_per_seed(rows, n, s, "success") for s in design["methods"].values())
         frames = _per_seed(rows, n, "h", "frames_to_0.9")
         lines.append(f"| {n} | {budgets[n]:,} | {dqn} | {her} | {frames} |")
     lines += ["", f"![BitFlip-n]({path.parent.name}/{path.name})"]
     done = {(r["n"], r["strategy"], r["seed"]) for r in rows}
     missing = []
-    for n in BITFLIP_NS:
-        for name, strategy in BITFLIP_METHODS.items():
-            seeds = [s for s in BITFLIP_SEEDS if (n, strategy, s) not in done]
+    for n in budgets:
+        for name, strategy in design["methods"].items():
+            seeds = [s for s in design["seeds"] if (n, strategy, s) not in done]
             if seeds:
                 missing.append(f"{name} n={n} seeds {', '.join(map(str, seeds))}")
     if missing:
@@ -385,6 +364,17 @@ def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
             "(and skips the runs above).",
         ]
     return "\n".join(lines)
+
+
+def read_bitflip_design(jsonl: Path) -> dict:
+    """``<results>.design.json``: the sweep's n, seeds, methods and budget per n."""
+    path = Path(jsonl).with_suffix(".design.json")
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path} is missing: the BitFlip sweep's design, which `python benchmarks/bitflip.py "
+            f"--report --out {jsonl}` writes beside its results"
+        )
+    return json.loads(path.read_text())
 
 
 def _per_seed(rows: list[dict], n: int, strategy: str, field: str) -> str:
