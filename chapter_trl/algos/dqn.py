@@ -18,6 +18,7 @@ from chapter_trl.algos.lean import (
     module_layers,
     run_layers,
 )
+from chapter_trl.algos.torchrl_internals import qvalue_actor_network
 
 
 def make_model(cfg, env: EnvBase) -> QValueActor:
@@ -74,7 +75,7 @@ class EpsilonGreedyQPolicy(TensorDictModuleBase):
 
     def __init__(self, actor: QValueActor, explore: EGreedyModule, n_actions: int):
         super().__init__()
-        self.mlp = actor.module[0].module
+        self.mlp = qvalue_actor_network(actor)
         self.layers = module_layers(self.mlp)
         self.explore = explore
         self.in_keys, self.out_keys = list(actor.in_keys), ["action"]

@@ -27,6 +27,13 @@ from torchrl.objectives import DDPGLoss, DQNLoss, HardUpdate, SoftUpdate, TD3Los
 from torchrl.objectives.utils import ValueEstimators, distance_loss
 
 from chapter_trl.algos.base import ConcatMLP
+from chapter_trl.algos.torchrl_internals import (
+    cpu_has_amx,
+    hard_update_due,
+    param_key,
+    priority_weight,
+    updater_pairs,
+)
 
 Layers = list[tuple[torch.Tensor, torch.Tensor]]
 
@@ -43,7 +50,8 @@ def mlp_layers(network: nn.Module, params: TensorDictBase) -> tuple[ConcatMLP, L
     layers = []
     for i, layer in enumerate(mlp):
         if isinstance(layer, nn.Linear):
-            layers.append((flat[f"{prefix}.{i}.weight"], flat[f"{prefix}.{i}.bias"]))
+            weight, bias = (flat[param_key(prefix, i, name)] for name in ("weight", "bias"))
+            layers.append((weight, bias))
         elif not isinstance(layer, nn.ReLU):
             raise TypeError(f"the lean losses run Linear/ReLU MLPs; found {layer!r}")
     return mlp, layers
@@ -89,9 +97,7 @@ def lean_kwargs(cfg) -> dict:
 def matmul_dtype(precision: str, device: str = "cpu") -> torch.dtype | None:
     """``loss.matmul_precision`` as a dtype for ``run_layers`` (None: float32 throughout).
     ``auto``: bfloat16 on a CPU with AMX tiles (bfloat16 matmul units), else float32."""
-    if precision == "bfloat16" or (
-        precision == "auto" and str(device) == "cpu" and torch.cpu._is_amx_tile_supported()
-    ):
+    if precision == "bfloat16" or (precision == "auto" and str(device) == "cpu" and cpu_has_amx()):
         return torch.bfloat16
     return None
 
@@ -128,7 +134,7 @@ class _MirrorsTD0:
 
 def _weighted(loss, value: torch.Tensor, td: TensorDictBase) -> torch.Tensor:
     """``reduction="none"`` with PER weights, as TorchRL's ``_reduce_loss``: w_i * l_i."""
-    weights = loss._maybe_get_priority_weight(td)
+    weights = priority_weight(loss, td)
     return value if weights is None else value * weights.reshape(value.shape)
 
 
@@ -281,17 +287,6 @@ class LeanTD3Loss(_MirrorsTD0, _LeanActorCritic, TD3Loss):
         self._calls = state["calls"]
 
 
-def _pairs(updater) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
-    """(targets, sources) of a TorchRL target updater, as flat lists of plain tensors."""
-    targets, sources = [], []
-    for key, source in updater._sources.items():
-        target = updater._targets.get(f"target_{key}")
-        for leaf, value in source.flatten_keys(".").items():
-            targets.append(target.flatten_keys(".")[leaf].data)
-            sources.append(value.data)
-    return targets, sources
-
-
 class ForeachSoftUpdate(SoftUpdate):
     """TorchRL's ``SoftUpdate`` as one ``torch._foreach_lerp_`` over every target tensor."""
 
@@ -299,7 +294,7 @@ class ForeachSoftUpdate(SoftUpdate):
 
     def step(self) -> None:
         if self._lists is None:
-            self._lists = _pairs(self)
+            self._lists = updater_pairs(self)
         torch._foreach_lerp_(*self._lists, 1 - self.eps)
 
 
@@ -310,8 +305,9 @@ class ForeachHardUpdate(HardUpdate):
     _lists = None
 
     def step(self) -> None:
-        if self._copy_due:
+        due = hard_update_due(self)
+        if due:
             if self._lists is None:
-                self._lists = _pairs(self)
+                self._lists = updater_pairs(self)
             torch._foreach_copy_(*self._lists)
-        self.counter = 0 if self._copy_due else self.counter + 1
+        self.counter = 0 if due else self.counter + 1
