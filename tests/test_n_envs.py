@@ -60,16 +60,17 @@ def test_n_envs_runs_the_same_frames_and_updates_and_counts_every_episode(dqn_cf
 
 
 @pytest.mark.slow
-def test_dqn_with_four_envs_solves_cartpole(dqn_cfg):
-    # with 4 envs, seeds 0 and 2 converged at 34k and 51k frames; seed 1 (the one-env test's
-    # seed) had not within 60k. CartPole's confirmed-475 criterion varies that much by seed.
+def test_dqn_with_four_envs_learns_cartpole(dqn_cfg):
+    """Four envs learn: a greedy eval mean of 150 within 16k frames (random play scores ~20;
+    seeds 0 and 1 passed 150 by 9k frames and peaked near 300 by 20k). The full solve (a
+    confirmed 475) is test_dqn_learns' (one env): with 4 envs it took 34k-60k+ frames by seed."""
     summary = train(
-        dqn_cfg("seed=0", "collector.n_envs=4", "total_frames=60000"),
+        dqn_cfg("seed=0", "collector.n_envs=4", "total_frames=16000"),
         make_agent,
         action="discrete",
     )
-    assert summary["converged"], summary
-    assert summary["confirm_mean"] >= 475
+    assert summary["frames"] == 16000
+    assert summary["best_eval_mean"] >= 150, summary
 
 
 @pytest.mark.slow

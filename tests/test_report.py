@@ -450,3 +450,13 @@ def test_the_report_is_the_same_every_time_it_is_made(study):
     np.random.seed(2)
     np.random.rand(7)
     assert write_report(study).read_text() == first
+
+
+@pytest.fixture(autouse=True)
+def _fewer_bootstrap_draws(monkeypatch):
+    """The report's bootstraps at 200 draws (2,000 in a real report): the tests check what the
+    report shows and how it is computed, not the third digit of an interval."""
+    from chapter_trl.report import plots, stats
+
+    monkeypatch.setattr(stats, "BOOTSTRAP_REPS", 200)
+    monkeypatch.setattr(plots, "BOOTSTRAP_REPS", 200)

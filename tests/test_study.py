@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -129,7 +130,7 @@ def test_killed_study_run_again_finishes_without_redoing_finished_runs(tmp_path)
     """SIGKILL the whole study once a run has finished and another holds a checkpoint; the same
     command then skips the finished run (its summary untouched), resumes the interrupted one from
     its checkpoint and runs the rest; each job's run ends with no checkpoint left."""
-    longer = ("study.run.total_frames=4096", "study.run.checkpoint.every_frames=512")
+    longer = ("study.run.total_frames=2048", "study.run.checkpoint.every_frames=256")
     first = _study(tmp_path, *longer)
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
@@ -156,7 +157,7 @@ def test_killed_study_run_again_finishes_without_redoing_finished_runs(tmp_path)
     assert len(runs) == 4  # 2 strategies x 2 seeds, each in one folder
     for run in runs:
         summary = json.loads((run / "summary.json").read_text())
-        assert summary["frames"] >= 4096 and not summary["stopped_early"]
+        assert summary["frames"] >= 2048 and not summary["stopped_early"]
         assert not (run / "checkpoint.json").exists() and not (run / "checkpoints").exists()
     for name, mtime in before.items():
         assert (tmp_path / "study" / "runs" / name / "summary.json").stat().st_mtime_ns == mtime
@@ -176,7 +177,7 @@ def test_a_stop_signal_ends_the_study_after_its_runs_checkpoint(tmp_path, n_jobs
     hydra would otherwise go on to the next job; with joblib's workers, the study passes the
     signal on, and a worker that gets it twice is not killed), and the study exits 1. The same
     command then resumes the stopped runs and finishes them."""
-    longer = ("study.run.total_frames=4096", "study.run.checkpoint.every_frames=512")
+    longer = ("study.run.total_frames=2048", "study.run.checkpoint.every_frames=256")
     first = _study(tmp_path, *longer, f"hydra.launcher.n_jobs={n_jobs}")
     deadline = time.monotonic() + 300
     # every worker past its first start (a worker still importing when the signal comes dies of
@@ -192,27 +193,26 @@ def test_a_stop_signal_ends_the_study_after_its_runs_checkpoint(tmp_path, n_jobs
     out, _ = first.communicate(timeout=120)
     assert first.returncode == 1, out[-3000:]
     assert "the study was stopped by a signal" in out
-    stopped = [line for line in out.splitlines() if ": stopped, " in line]
-    not_started = [
-        line for line in out.splitlines() if "not started, the study is stopping" in line
-    ]
-    assert len(stopped) == n_jobs and len(not_started) == 4 - n_jobs, out[-3000:]
+    # two workers' lines can share a line of the output (each prints its own; the pipe is one)
+    stopped = re.findall(r" seed (\d+): stopped, ", out)
+    not_started = out.count("not started, the study is stopping")
+    assert len(stopped) == n_jobs and not_started == 4 - n_jobs, out[-3000:]
     runs = _runs(tmp_path)
     assert len(runs) == n_jobs
     for run in runs:
         summary = json.loads((run / "summary.json").read_text())
-        assert summary["stopped_early"] and summary["frames"] < 4096
+        assert summary["stopped_early"] and summary["frames"] < 2048
         assert (run / "checkpoint.json").exists()
 
     if n_jobs == 2 and not to_group:  # (the others resume the same way; this costs suite time)
-        assert all(" seed 0: " in line for line in stopped)  # the sweep's first two jobs
+        assert stopped == ["0", "0"]  # the sweep's first two jobs
         second = _study(tmp_path, *longer, "hydra.launcher.n_jobs=2", "seed=0")
         out, _ = second.communicate(timeout=600)
         assert second.returncode == 0, out[-3000:]
         assert out.count("resumed at frame") == 2
         for run in _runs(tmp_path):
             summary = json.loads((run / "summary.json").read_text())
-            assert summary["frames"] >= 4096 and not summary["stopped_early"]
+            assert summary["frames"] >= 2048 and not summary["stopped_early"]
 
 
 @pytest.mark.parametrize(
