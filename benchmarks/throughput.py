@@ -4,8 +4,11 @@
     python benchmarks/throughput.py --rounds 1 --sections dqn ddpg
     python benchmarks/throughput.py --report benchmarks/results/throughput.jsonl
 
-Every measurement is a fresh process training for the run's frames with one thread (SBX: JAX
-held to one thread by XLA_FLAGS); fps is frames
+Every measurement is a fresh process training for the run's frames on one core: the worker pins
+itself to one (``--core``, default the lowest this process may use) before any library starts
+its threads, because on a quiet two-core machine JAX kept both busy (cpu/wall 1.9) whatever
+XLA_FLAGS said, where torch (``set_num_threads(1)``) kept to one. Each row's ``cpu_s`` (CPU
+seconds over the call) shows it. fps is frames
 over the time of the training call itself (chapter_trl's loop, SB3's and SBX's ``learn``, each
 with its own start-up such as SBX's jit compiles; imports and construction excluded). Within a
 round the libraries run one after the other (A B C A B C ...), so a slow spell of this shared
@@ -47,6 +50,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from chapter_trl.machine import cpu_info  # noqa: E402 (torch-light: imported on first call)
 
 
 @dataclass(frozen=True)
@@ -157,8 +162,15 @@ def measure_ours(run: Run, frames: int, n_envs: int, extra: list[str]) -> dict:
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = load_config(run.recipe, [*chapter_trl_overrides(run, frames, n_envs, tmp), *extra])
+        cpu0 = time.process_time()
         s = train(cfg, run.make_agent(), action=run.action)
-    return {"frames": s["frames"], "updates": s["updates"], "seconds": s["wall_time_s"]}
+        cpu = time.process_time() - cpu0  # the call's set-up included: a little above the loop's
+    return {
+        "frames": s["frames"],
+        "updates": s["updates"],
+        "seconds": s["wall_time_s"],
+        "cpu_s": cpu,
+    }
 
 
 def measure_peer(lib: str, name: str, run: Run, frames: int, n_envs: int) -> dict:
@@ -234,12 +246,20 @@ def measure_peer(lib: str, name: str, run: Run, frames: int, n_envs: int) -> dic
         )
     else:
         raise ValueError(name)
-    start = time.perf_counter()
+    start, cpu0 = time.perf_counter(), time.process_time()
     model.learn(frames)
-    return {"frames": frames, "seconds": time.perf_counter() - start}
+    return {
+        "frames": frames,
+        "seconds": time.perf_counter() - start,
+        "cpu_s": time.process_time() - cpu0,
+    }
 
 
 def worker(spec: dict) -> None:
+    # one core for every library, before any thread pool exists: JAX's CPU backend keeps two
+    # threads busy on a two-core machine whatever XLA_FLAGS say (cpu/wall 1.9 measured), and
+    # torch.set_num_threads(1) and MKL keep to one; pinned, each library has the same one core
+    os.sched_setaffinity(0, {spec.get("core", min(os.sched_getaffinity(0)))})
     import torch
 
     torch.set_num_threads(1)
@@ -247,12 +267,13 @@ def worker(spec: dict) -> None:
     run = RUNS["dqn" if name in ("dqn", "per") else name]
     if lib == "ours":
         extra = ["replay.strategy=p"] if spec.get("variant") == "p" else []
+        if spec.get("isa") == "avx2":
+            extra.append("loss.matmul_precision=float32")
         out = measure_ours(run, spec["frames"], spec["n_envs"], extra + spec.get("extra", []))
     else:
         out = measure_peer(lib, name, run, spec["frames"], spec["n_envs"])
-    from chapter_trl.machine import cpu_info
-
     row = {**spec, **out, "fps": out["frames"] / out["seconds"], "cpu": cpu_info()}
+    row["core"] = sorted(os.sched_getaffinity(0))
     print(json.dumps(row | {"planned_frames": spec["frames"]}))
 
 
@@ -286,13 +307,29 @@ def plan(sections: list[str], libs: list[str]) -> list[dict]:
     return out
 
 
-def worker_env(lib: str) -> dict:
+# keeps JAX's CPU backend to one thread (by default it uses every core); XLA ignores the second
+# word (no "--"), kept from the flags' usual spelling
+ONE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+# every library held to AVX2 on a CPU that has more (AVX-512, AMX): torch's own kernels, oneDNN,
+# MKL, and XLA's code generation; with loss.matmul_precision=float32 for ours (auto reads AMX)
+AVX2_ENV = {
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "ONEDNN_MAX_CPU_ISA": "AVX2",
+    "MKL_ENABLE_INSTRUCTIONS": "AVX2",
+}
+AVX2_XLA = "--xla_cpu_max_isa=AVX2"
+
+
+def worker_env(lib: str, isa: str | None = None) -> dict:
     """One thread for every library: torch.set_num_threads(1) in the worker, and for SBX the
-    XLA flags that keep JAX's CPU backend to one thread (by default it uses every core)."""
+    XLA flags that keep JAX's CPU backend to one thread. ``isa="avx2"``: ``AVX2_ENV``."""
     env = dict(os.environ)
+    xla = [ONE_THREAD_XLA]
+    if isa == "avx2":
+        env.update(AVX2_ENV)
+        xla.append(AVX2_XLA)
     if lib == "sbx":
-        flags = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-        env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {flags}".strip()
+        env["XLA_FLAGS"] = " ".join([env.get("XLA_FLAGS", ""), *xla]).strip()
     return env
 
 
@@ -301,7 +338,32 @@ def key(m: dict) -> tuple:
     more than planned) beside the planned ones, and are keyed on the plan; a row from before
     ``planned_frames`` was stored keys on what it ran, and so is measured again."""
     frames = m.get("planned_frames", m["frames"])
-    return (m["round"], m["section"], m["lib"], m["n_envs"], m.get("variant"), frames)
+    machine = ((m.get("cpu") or {}).get("model"), m.get("isa"))  # measured again elsewhere
+    return (m["round"], m["section"], m["lib"], m["n_envs"], m.get("variant"), frames, machine)
+
+
+def machine_label(row: dict) -> str:
+    """The CPU kind a row was measured on, and the ISA it was held to (``--isa``)."""
+    cpu = row.get("cpu")
+    if cpu is None:
+        label = "CPU not recorded (rows from before rows recorded it)"
+    else:
+        isa = ", ".join(cpu["isa"]) or "no AVX2"
+        label = f"{cpu['model']} ({isa}; torch {cpu['torch_capability']})"
+    return label + (f", held to {row['isa'].upper()}" if row.get("isa") else "")
+
+
+def report(rows: list[dict]) -> dict:
+    """A table per machine kind (never one CPU's figure as the project's); the figures by kind."""
+    by_machine: dict[str, list[dict]] = {}
+    for row in rows:
+        by_machine.setdefault(machine_label(row), []).append(row)
+    figures = {}
+    for label, mine in by_machine.items():
+        figures[label] = summarize(mine)
+        print(f"\n{label}, {figures[label]['rounds']} round(s):")
+        print(table(figures[label]))
+    return {"by_machine": figures}
 
 
 def available(lib: str) -> bool:
@@ -404,15 +466,17 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/throughput.jsonl")
     ap.add_argument("--fresh", action="store_true", help="discard --out's earlier measurements")
     ap.add_argument("--report", type=Path, help="print the table of a results file; run nothing")
+    ap.add_argument(
+        "--isa", choices=["avx2"], help="hold every library to AVX2 (AVX2_ENV): the AVX2 path"
+    )
+    ap.add_argument("--core", type=int, help="the core every measurement runs on")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
         return worker(json.loads(args.worker))
     if args.report:
         rows = [json.loads(x) for x in args.report.read_text().splitlines() if x.strip()]
-        s = summarize(rows)
-        print(table(s))
-        print(json.dumps(s))
+        print(json.dumps(report(rows)))
         return
     libs = [lib for lib in args.libs if lib == "ours" or available(lib)]
     missing = sorted(set(args.libs) - set(libs))
@@ -423,10 +487,15 @@ def main() -> None:
         args.out.write_text("")
     rows = [json.loads(x) for x in args.out.read_text().splitlines()] if args.out.exists() else []
     done = {key(r) for r in rows}
+    here = cpu_info()
     for rnd in range(args.rounds):
         for m in plan(args.sections, libs):
             run = RUNS["dqn" if m["section_run"] in ("dqn", "per") else m["section_run"]]
-            m = {**m, "round": rnd, "frames": int(run.frames * args.frames_scale)}
+            m = {**m, "round": rnd, "frames": int(run.frames * args.frames_scale), "cpu": here}
+            if args.core is not None:
+                m["core"] = args.core
+            if args.isa:
+                m["isa"] = args.isa
             if key(m) in done:
                 continue
             proc = subprocess.run(
@@ -434,7 +503,7 @@ def main() -> None:
                 capture_output=True,
                 text=True,
                 cwd=ROOT,
-                env=worker_env(m["lib"]),
+                env=worker_env(m["lib"], args.isa),
             )
             if proc.returncode:
                 sys.exit(f"measurement {m} failed:\n{proc.stderr[-3000:]}")
@@ -444,12 +513,11 @@ def main() -> None:
                 f.write(json.dumps(row) + "\n")
             print(
                 f"round {rnd} {m['section']:6s} {m['lib']:4s} n_envs={m['n_envs']} "
-                f"{m.get('variant') or ''} {row['fps']:,.0f} fps ({row['seconds']:.1f} s)",
+                f"{m.get('variant') or ''} {row['fps']:,.0f} fps ({row['seconds']:.1f} s, "
+                f"cpu/wall {row['cpu_s'] / row['seconds']:.2f})",
                 flush=True,
             )
-    s = summarize(rows)
-    print(table(s))
-    print(json.dumps(s))
+    print(json.dumps(report(rows)))
 
 
 if __name__ == "__main__":

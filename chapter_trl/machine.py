@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import platform
+import re
 from pathlib import Path
 
 # the instruction sets that change which matmul kernels run
@@ -15,7 +16,8 @@ ISA_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")
 @functools.cache
 def cpu_info() -> dict:
     """{"model": the CPU's name, "isa": the ``ISA_FLAGS`` it has, "torch_capability": the vector
-    ISA torch's kernels dispatch to}."""
+    ISA torch's kernels dispatch to, "blas": torch's BLAS and its version, "torch": torch's
+    version}."""
     import torch
 
     model, flags = platform.processor() or platform.machine(), set()
@@ -33,4 +35,17 @@ def cpu_info() -> dict:
         "model": model,
         "isa": [f for f in ISA_FLAGS if f in flags],
         "torch_capability": torch.backends.cpu.get_cpu_capability(),
+        "blas": torch_blas(),
+        "torch": torch.__version__,
     }
+
+
+def torch_blas() -> str:
+    """torch's BLAS as its build reports it: "mkl 2024.2", "openblas", ..."""
+    import torch
+
+    config = torch.__config__.show()
+    blas = re.search(r"BLAS_INFO=(\w+)", config)
+    name = blas.group(1) if blas else "unknown"
+    version = re.search(r"Math Kernel Library Version ([\d.]+)", config)
+    return f"{name} {version.group(1)}" if name == "mkl" and version else name

@@ -1,0 +1,158 @@
+"""The matmuls of a DDPG update on one thread: torch against numpy (OpenBLAS) and JAX (XLA).
+
+    python benchmarks/gemm.py                 # 3 rounds, every library
+    python benchmarks/gemm.py --rounds 1 --libs torch numpy
+
+DDPG Pendulum's [400, 300] networks at batch 256 spend their update in three shapes of the
+400x300 layer: the forward ``x @ W.T`` (256x400 @ 400x300), the weight gradient ``g.T @ x``
+(300x256 @ 256x400) and the input gradient ``g @ W`` (256x300 @ 300x400). Each library times
+each shape in its own process, one thread (torch: ``set_num_threads(1)``; numpy:
+``OPENBLAS_NUM_THREADS=1``; JAX: ``XLA_FLAGS`` as benchmarks/throughput.py sets them), and
+reports microseconds per call, GFLOP/s and CPU seconds per wall second (above 1: the library
+used more than one thread, whatever it was told; ``--core N`` pins every library to one core).
+Libraries alternate within a round; the figures are medians over rounds. ``--isa avx2`` holds
+every library to AVX2 (torch: ``ATEN_CPU_CAPABILITY``, oneDNN's and MKL's ISA caps; XLA:
+``--xla_cpu_max_isa``), to measure the AVX2 path on a CPU that has more.
+
+The last line is one JSON object: per library and shape, us per call, GFLOP/s and cpu/wall; and
+the CPU it ran on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from throughput import AVX2_ENV, AVX2_XLA, ONE_THREAD_XLA
+
+ROOT = Path(__file__).resolve().parents[1]
+# (name, m, k, n): an [m, k] @ [k, n] product
+SHAPES = (("forward", 256, 400, 300), ("weight_grad", 300, 256, 400), ("input_grad", 256, 300, 400))
+LIBS = ("torch", "numpy", "jax")
+
+
+def worker(lib: str, seconds: float, core: int | None = None) -> dict:
+    """Time each shape for about ``seconds``; {shape: {"us", "gflops", "cpu_per_wall"}}. With
+    ``core``, pinned to that core first (as benchmarks/throughput.py's workers)."""
+    if core is not None:
+        os.sched_setaffinity(0, {core})
+    import numpy as np
+
+    out = {}
+    for name, m, k, n in SHAPES:
+        a = np.random.default_rng(0).standard_normal((m, k), dtype=np.float32)
+        b = np.random.default_rng(1).standard_normal((k, n), dtype=np.float32)
+        if lib == "torch":
+            import torch
+
+            torch.set_num_threads(1)
+            ta, tb = torch.from_numpy(a), torch.from_numpy(b)
+
+            def call(ta=ta, tb=tb):
+                return torch.mm(ta, tb)
+        elif lib == "numpy":
+
+            def call(a=a, b=b):
+                return a @ b
+        else:
+            import jax
+            import jax.numpy as jnp
+
+            ja, jb = jnp.asarray(a), jnp.asarray(b)
+            f = jax.jit(jnp.matmul)
+
+            def call(ja=ja, jb=jb, f=f):
+                return f(ja, jb).block_until_ready()
+
+        for _ in range(20):
+            call()
+        t0 = time.perf_counter()
+        calls = 0
+        while time.perf_counter() - t0 < 0.2:  # calibrate
+            call()
+            calls += 1
+        n_calls = max(20, int(calls * seconds / 0.2))
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        for _ in range(n_calls):
+            call()
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        us = wall / n_calls * 1e6
+        out[name] = {"us": us, "gflops": 2 * m * k * n / us / 1e3, "cpu_per_wall": cpu / wall}
+    return out
+
+
+def worker_env(lib: str, isa: str | None) -> dict:
+    env = dict(os.environ)
+    env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = "1"
+    xla = [ONE_THREAD_XLA]
+    if isa == "avx2":
+        env.update(AVX2_ENV)
+        xla.append(AVX2_XLA)
+    if lib == "jax":
+        env["XLA_FLAGS"] = " ".join([env.get("XLA_FLAGS", ""), *xla]).strip()
+    return env
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--libs", nargs="+", default=list(LIBS), choices=LIBS)
+    ap.add_argument("--seconds", type=float, default=2.0, help="timed seconds per shape")
+    ap.add_argument("--isa", choices=["avx2"], help="hold every library to this ISA")
+    ap.add_argument("--core", type=int, help="pin every library to this core (default: unpinned)")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(worker(args.worker, args.seconds, args.core)))
+        return
+    sys.path.insert(0, str(ROOT))
+    from chapter_trl.machine import cpu_info
+
+    rounds: dict[str, list[dict]] = {lib: [] for lib in args.libs}
+    for rnd in range(args.rounds):
+        for lib in args.libs:
+            proc = subprocess.run(
+                [sys.executable, __file__, "--worker", lib, "--seconds", str(args.seconds)]
+                + ([] if args.core is None else ["--core", str(args.core)]),
+                capture_output=True,
+                text=True,
+                env=worker_env(lib, args.isa),
+            )
+            if proc.returncode:
+                sys.exit(f"{lib} failed:\n{proc.stderr[-2000:]}")
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+            rounds[lib].append(row)
+            cells = "  ".join(
+                f"{s} {v['us']:.0f} us ({v['gflops']:.0f} GFLOP/s, "
+                f"cpu/wall {v['cpu_per_wall']:.2f})"
+                for s, v in row.items()
+            )
+            print(f"round {rnd} {lib:5s} {cells}", flush=True)
+    figures = {
+        lib: {
+            name: {
+                key: statistics.median(r[name][key] for r in rows)
+                for key in ("us", "gflops", "cpu_per_wall")
+            }
+            for name, *_ in SHAPES
+        }
+        for lib, rows in rounds.items()
+        if rows
+    }
+    print(f"\nmedians over {args.rounds} rounds, one thread{', AVX2 only' if args.isa else ''}:")
+    print("| shape | " + " | ".join(f"{lib} us (GFLOP/s)" for lib in figures) + " |")
+    print("| --- |" + " ---: |" * len(figures))
+    for name, *_ in SHAPES:
+        cells = [f"{f[name]['us']:.0f} ({f[name]['gflops']:.0f})" for f in figures.values()]
+        print(f"| {name} | " + " | ".join(cells) + " |")
+    print(json.dumps({"gemm": figures, "isa": args.isa, "core": args.core, "cpu": cpu_info()}))
+
+
+if __name__ == "__main__":
+    main()
