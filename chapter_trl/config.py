@@ -15,7 +15,7 @@ register()  # the recipes' defaults lists name the schemas
 CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # shipped in the wheel, beside the code
 
 
-MATMUL_PRECISIONS = ("auto", "float32", "bfloat16")
+MATMUL_PRECISIONS = ("auto", "float32", "bfloat16", "openblas")
 LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")  # TorchRL's distance_loss
 
 
@@ -232,10 +232,10 @@ def _check_learning(cfg: DictConfig) -> None:
         f"one of {', '.join(MATMUL_PRECISIONS)}",
     )
     _require(
-        precision != "bfloat16" or cfg.loss.lean,
+        precision in ("float32", "auto") or cfg.loss.lean,
         "loss.matmul_precision",
         precision,
-        "float32 or auto with loss.lean=false (TorchRL's own losses run in float32)",
+        "float32 or auto with loss.lean=false (TorchRL's own losses run in torch's float32)",
     )
     _require(cfg.replay.capacity > 0, "replay.capacity", cfg.replay.capacity, "a positive integer")
     _require(

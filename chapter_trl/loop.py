@@ -26,7 +26,7 @@ from chapter_trl.config import build_component, to_yaml, validate
 from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.envs.tasks import GOAL_TASK_EXAMPLES, get_task
 from chapter_trl.evaluation import Convergence, EvalSchedule, Evaluator
-from chapter_trl.machine import cpu_info
+from chapter_trl.machine import cpu_info, set_threads
 from chapter_trl.replay import (
     batch_metrics,
     buffer_state_dict,
@@ -159,7 +159,7 @@ def setup(cfg: DictConfig, make_agent, action: str) -> Run:
     rb = build_replay_buffer(cfg, task)
     run_dir, resuming = resolve_run_dir(cfg)
     saved, saved_dir = read_checkpoint(run_dir) if resuming else (None, None)
-    torch.set_num_threads(cfg.num_threads)
+    set_threads(cfg.num_threads)
     torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)

@@ -49,3 +49,27 @@ def torch_blas() -> str:
     name = blas.group(1) if blas else "unknown"
     version = re.search(r"Math Kernel Library Version ([\d.]+)", config)
     return f"{name} {version.group(1)}" if name == "mkl" and version else name
+
+
+@functools.cache
+def cpu_vendor() -> str:
+    """/proc/cpuinfo's ``vendor_id`` ("AuthenticAMD", "GenuineIntel"), or "" where there is none."""
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        for line in cpuinfo.read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "vendor_id":
+                return value.strip()
+    return ""
+
+
+def set_threads(n: int) -> None:
+    """``n`` threads for torch and for numpy's OpenBLAS (which the lean losses may multiply in,
+    ``loss.matmul_precision``; it starts one thread per core)."""
+    import torch
+
+    from chapter_trl.algos import openblas
+
+    torch.set_num_threads(n)
+    if openblas.available():
+        openblas.set_threads(n)

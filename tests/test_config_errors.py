@@ -17,6 +17,16 @@ BAD = [
     ("replay.strategy=xyz", "replay.strategy='xyz'", "chp"),
     ("target.type=lazy", "target.type='lazy'", "'hard' or 'soft'"),
     ("loss.gamma=1.5", "loss.gamma=1.5", "(0, 1]"),
+    (
+        "loss.matmul_precision=half",
+        "loss.matmul_precision='half'",
+        "auto, float32, bfloat16, openblas",
+    ),
+    (
+        "loss.matmul_precision=openblas loss.lean=false",
+        "loss.matmul_precision='openblas'",
+        "lean=false",
+    ),
 ]
 
 

@@ -116,10 +116,16 @@ def test_dqn_matches_torchrl(dqn_cfg, overrides, weights):
     _compare((lean, ref), _batch(env, weights), ["loss"])
 
 
+@pytest.mark.parametrize("precision", ["float32", "openblas"])
 @pytest.mark.parametrize("weights", [False, True], ids=["uniform", "per-weights"])
 @pytest.mark.parametrize("task", ["Pendulum-v1", "Pendulum-v1-goal"])
-def test_ddpg_matches_torchrl(ddpg_cfg, task, weights):
-    (lean, ref), env = _pair(ddpg_cfg, ddpg, ("network.normalize_inputs=true",), task)
+def test_ddpg_matches_torchrl(ddpg_cfg, task, weights, precision):
+    """``openblas``: the hidden layers' matmuls in numpy's OpenBLAS, the same losses and
+    gradients as TorchRL's in torch's BLAS (to float32 rounding)."""
+    (lean, ref), env = _pair(
+        ddpg_cfg, ddpg, ("network.normalize_inputs=true",), task, precision=precision
+    )
+    assert lean.loss._low == (None if precision == "float32" else "openblas")
     b = _batch(env, False)
     seen = b.select(*(k for k in b.keys() if k != "action" and k != "next")).apply(
         lambda x: 3 + 2 * x
@@ -255,3 +261,45 @@ def test_a_lean_loss_refuses_an_estimator_it_does_not_mirror(recipe, dqn_cfg, dd
             agent.loss.make_value_estimator(ValueEstimators.TD0, gamma=0.9)  # mirrored
         else:
             agent.loss.make_value_estimator(ValueEstimators.TD1, gamma=0.9)
+
+
+def test_openblas_linear_is_torchs_linear_forward_and_backward():
+    """The OpenBLAS layer against ``torch.nn.functional.linear``: output and all three
+    gradients, with a non-contiguous incoming gradient; numpy's OpenBLAS held to one thread."""
+    from chapter_trl.algos import openblas
+
+    if not openblas.available():
+        pytest.skip("numpy's BLAS is not an OpenBLAS")
+    openblas.set_threads(1)
+    assert openblas.threads() == 1
+    g = torch.Generator().manual_seed(0)
+    x, w, b = (torch.randn(s, generator=g) for s in ((256, 400), (300, 400), (300,)))
+    grad = torch.randn(300, 256, generator=g).T  # a transposed (non-contiguous) gradient
+    outs = []
+    for f in (openblas.linear, torch.nn.functional.linear):
+        xs, ws, bs = (t.clone().requires_grad_() for t in (x, w, b))
+        y = f(xs, ws, bs)
+        y.backward(grad)
+        outs.append((y.detach(), xs.grad, ws.grad, bs.grad))
+    for mine, theirs in zip(*outs):
+        torch.testing.assert_close(mine, theirs, rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize(
+    "precision,amx,vendor,expected",
+    [
+        ("auto", True, "GenuineIntel", torch.bfloat16),
+        ("auto", False, "AuthenticAMD", "openblas"),
+        ("auto", False, "GenuineIntel", None),  # MKL: not measured against OpenBLAS there
+        ("float32", False, "AuthenticAMD", None),
+        ("openblas", True, "GenuineIntel", "openblas"),
+        ("bfloat16", False, "AuthenticAMD", torch.bfloat16),
+    ],
+)
+def test_matmul_precision_auto_picks_by_cpu(monkeypatch, precision, amx, vendor, expected):
+    from chapter_trl.algos import lean
+
+    monkeypatch.setattr(lean, "cpu_has_amx", lambda: amx)
+    monkeypatch.setattr(lean, "cpu_vendor", lambda: vendor)
+    assert lean.matmul_mode(precision, "cpu") == expected
+    assert lean.matmul_mode("auto", "cuda") is None

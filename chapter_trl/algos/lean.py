@@ -26,6 +26,7 @@ from torch import nn
 from torchrl.objectives import DDPGLoss, DQNLoss, HardUpdate, SoftUpdate, TD3Loss
 from torchrl.objectives.utils import ValueEstimators, distance_loss
 
+from chapter_trl.algos import openblas
 from chapter_trl.algos.base import ConcatMLP
 from chapter_trl.algos.torchrl_internals import (
     cpu_has_amx,
@@ -34,6 +35,7 @@ from chapter_trl.algos.torchrl_internals import (
     priority_weight,
     updater_pairs,
 )
+from chapter_trl.machine import cpu_vendor
 
 Layers = list[tuple[torch.Tensor, torch.Tensor]]
 
@@ -67,23 +69,39 @@ def module_layers(mlp: ConcatMLP) -> Layers:
 LOW_PRECISION_MIN_WEIGHTS = 256 * 256
 
 
-def run_layers(layers: Layers, x: torch.Tensor, low: torch.dtype | None = None) -> torch.Tensor:
+# ``run_layers``'s ``low`` for float32 hidden layers through numpy's OpenBLAS (algos/openblas.py)
+OPENBLAS = "openblas"
+
+
+def run_layers(
+    layers: Layers, x: torch.Tensor, low: torch.dtype | str | None = None
+) -> torch.Tensor:
     """``x`` through Linear/ReLU layers; stacked weights ([E, out, in]) take x as [E, B, in].
 
-    ``low`` (e.g. ``torch.bfloat16``): the large hidden layers multiply in that dtype (inputs and
-    weights cast, float32 accumulation inside the kernel, gradients back in float32 for the
-    float32 weights), every other layer and the output in float32. On a CPU with AMX a bfloat16
-    matmul of the hidden layers' size is several times faster than float32's (README, Speed).
+    ``low`` says how the large hidden layers multiply: None, float32 in torch's BLAS;
+    ``torch.bfloat16``, in that dtype (inputs and weights cast, float32 accumulation inside the
+    kernel, gradients back in float32 for the float32 weights; on a CPU with AMX several times
+    faster, README, Speed); ``OPENBLAS``, float32 in numpy's OpenBLAS (2-D layers; faster than
+    MKL on AMD CPUs, ``benchmarks/gemm.py``). Every other layer and the output stay float32 in
+    torch. ReLU runs in place (a layer's backward does not read its output).
     """
     last = len(layers) - 1
     for i, (w, b) in enumerate(layers):
-        if low is not None and w.shape[-1] * w.shape[-2] >= LOW_PRECISION_MIN_WEIGHTS:
-            x, w, b = x.to(low), w.to(low), b.to(low)
-        elif x.dtype != w.dtype:
-            x = x.to(w.dtype)
-        x = torch.baddbmm(b.unsqueeze(1), x, w.mT) if w.ndim == 3 else nn.functional.linear(x, w, b)
+        big = w.shape[-1] * w.shape[-2] >= LOW_PRECISION_MIN_WEIGHTS
+        if low == OPENBLAS and big and w.ndim == 2 and x.ndim == 2:
+            x = openblas.linear(x, w, b)
+        else:
+            if big and isinstance(low, torch.dtype):
+                x, w, b = x.to(low), w.to(low), b.to(low)
+            elif x.dtype != w.dtype:
+                x = x.to(w.dtype)
+            x = (
+                torch.baddbmm(b.unsqueeze(1), x, w.mT)
+                if w.ndim == 3
+                else nn.functional.linear(x, w, b)
+            )
         if i < last:
-            x = torch.relu(x)
+            x = x.relu_()
     return x.to(layers[-1][0].dtype)
 
 
@@ -91,14 +109,20 @@ def lean_kwargs(cfg) -> dict:
     """What a recipe's config gives a lean loss (nothing for TorchRL's own)."""
     if not cfg.loss.lean:
         return {}
-    return {"low_precision": matmul_dtype(cfg.loss.matmul_precision, cfg.device)}
+    return {"low_precision": matmul_mode(cfg.loss.matmul_precision, cfg.device)}
 
 
-def matmul_dtype(precision: str, device: str = "cpu") -> torch.dtype | None:
-    """``loss.matmul_precision`` as a dtype for ``run_layers`` (None: float32 throughout).
-    ``auto``: bfloat16 on a CPU with AMX tiles (bfloat16 matmul units), else float32."""
-    if precision == "bfloat16" or (precision == "auto" and str(device) == "cpu" and cpu_has_amx()):
+def matmul_mode(precision: str, device: str = "cpu") -> torch.dtype | str | None:
+    """``loss.matmul_precision`` as ``run_layers``'s ``low``. ``auto``: bfloat16 on a CPU with AMX
+    tiles (bfloat16 matmul units); else float32 through OpenBLAS on an AMD CPU (where MKL's
+    sgemm is the slower, measured on Zen 2) when numpy ships one; else float32 in torch."""
+    on_cpu = str(device) == "cpu"
+    if precision == "bfloat16" or (precision == "auto" and on_cpu and cpu_has_amx()):
         return torch.bfloat16
+    if precision == OPENBLAS or (
+        precision == "auto" and on_cpu and cpu_vendor() == "AuthenticAMD" and openblas.available()
+    ):
+        return OPENBLAS
     return None
 
 
@@ -141,7 +165,7 @@ def _weighted(loss, value: torch.Tensor, td: TensorDictBase) -> torch.Tensor:
 class LeanDQNLoss(_MirrorsTD0, DQNLoss):
     """``DQNLoss`` (categorical actions, plain or double DQN) computed on tensors."""
 
-    def __init__(self, *args, low_precision: torch.dtype | None = None, **kwargs):
+    def __init__(self, *args, low_precision: torch.dtype | str | None = None, **kwargs):
         super().__init__(*args, **kwargs)
         self._low = low_precision
         if self.action_space != "categorical":
@@ -175,7 +199,7 @@ class LeanDQNLoss(_MirrorsTD0, DQNLoss):
 class _LeanActorCritic:
     """What DDPG and TD3 share: the actor (MLP -> tanh scaled to the action bounds) on tensors."""
 
-    def _init_actor(self, low_precision: torch.dtype | None) -> None:
+    def _init_actor(self, low_precision: torch.dtype | str | None) -> None:
         self._low = low_precision
         # bound methods, not modules: nothing is registered a second time in the loss
         mlp, self._actor = mlp_layers(self.actor_network, self.actor_network_params)
@@ -199,7 +223,7 @@ class _LeanActorCritic:
 class LeanDDPGLoss(_MirrorsTD0, _LeanActorCritic, DDPGLoss):
     """``DDPGLoss`` computed on tensors; the actor term reads the critic without its gradients."""
 
-    def __init__(self, *args, low_precision: torch.dtype | None = None, **kwargs):
+    def __init__(self, *args, low_precision: torch.dtype | str | None = None, **kwargs):
         super().__init__(*args, **kwargs)
         self._init_actor(low_precision)
         mlp, self._critic = mlp_layers(self.value_network, self.value_network_params)
@@ -243,7 +267,7 @@ class LeanTD3Loss(_MirrorsTD0, _LeanActorCritic, TD3Loss):
     """
 
     def __init__(
-        self, *args, policy_delay: int = 1, low_precision: torch.dtype | None = None, **kwargs
+        self, *args, policy_delay: int = 1, low_precision: torch.dtype | str | None = None, **kwargs
     ):
         super().__init__(*args, **kwargs)
         self.policy_delay, self._calls = policy_delay, 0

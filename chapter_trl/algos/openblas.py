@@ -1,0 +1,84 @@
+"""float32 matmuls through numpy's OpenBLAS, for the lean losses' hidden layers on CPUs where
+torch's BLAS (MKL) is the slower one.
+
+Why: on a 2-core AMD EPYC (Zen 2, AVX2) MKL's sgemm runs DDPG's 400x300 layer shapes at ~70
+GFLOP/s on one core where the OpenBLAS that numpy ships runs them at ~90 and XLA at ~84
+(``python benchmarks/gemm.py --core 0``). torch cannot switch BLAS, so these layers compute their
+forward and both gradients with ``numpy.matmul`` on the tensors' memory (no copies: numpy hands
+a transposed operand to BLAS as a flag). Same float32 arithmetic as torch's up to summation
+order; deterministic on one thread.
+
+numpy's OpenBLAS starts one thread per core; ``set_threads`` holds it to the recipe's
+``num_threads`` through OpenBLAS's own call (what threadpoolctl does), found in the library numpy
+loaded.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+@functools.cache
+def _library() -> ctypes.CDLL | None:
+    """numpy's bundled OpenBLAS (``numpy.libs/libscipy_openblas*.so``), or None."""
+    libs = Path(np.__file__).resolve().parent.parent / "numpy.libs"
+    for path in sorted(libs.glob("libscipy_openblas*.so*")):
+        return ctypes.CDLL(str(path))
+    return None
+
+
+def _function(suffixes: tuple[str, ...], name: str):
+    lib = _library()
+    for prefix in ("scipy_openblas_", "openblas_"):
+        for suffix in suffixes:
+            f = getattr(lib, f"{prefix}{name}{suffix}", None) if lib else None
+            if f is not None:
+                return f
+    return None
+
+
+def available() -> bool:
+    """Whether numpy's BLAS is an OpenBLAS whose thread count this module can set."""
+    return _function(("64_", ""), "set_num_threads") is not None
+
+
+def set_threads(n: int) -> None:
+    """Hold numpy's OpenBLAS to ``n`` threads (its default is one per core)."""
+    f = _function(("64_", ""), "set_num_threads")
+    if f is None:
+        raise RuntimeError("numpy's BLAS is not an OpenBLAS this module can find")
+    f(ctypes.c_int(n))
+
+
+def threads() -> int:
+    f = _function(("64_", ""), "get_num_threads")
+    return int(f()) if f is not None else 0
+
+
+class _Linear(torch.autograd.Function):
+    """``x @ w.T + b`` for 2-D float32 CPU tensors, forward and backward in numpy's BLAS."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(x, w)
+        y = torch.from_numpy(np.matmul(x.detach().numpy(), w.detach().numpy().T))
+        return y.add_(b)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        x, w = ctx.saved_tensors
+        g = grad.contiguous().numpy()
+        gx = torch.from_numpy(g @ w.detach().numpy()) if ctx.needs_input_grad[0] else None
+        gw = torch.from_numpy(g.T @ x.detach().numpy()) if ctx.needs_input_grad[1] else None
+        gb = grad.sum(0) if ctx.needs_input_grad[2] else None
+        return gx, gw, gb
+
+
+def linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``torch.nn.functional.linear`` for 2-D float32 CPU inputs, through OpenBLAS."""
+    return _Linear.apply(x.contiguous(), w, b)
