@@ -16,7 +16,7 @@ collector:
 
 loss:
   lean: true            # TorchRL's loss computed on tensors (same values, ~2x faster); false: TorchRL's forward
-  matmul_precision: auto  # float32, bfloat16 (hidden-layer matmuls of the lean losses) or auto: bfloat16 on CPUs with AMX
+  matmul_precision: auto  # the lean losses' hidden-layer matmuls: float32 (torch's BLAS), bfloat16, openblas (float32 in numpy's OpenBLAS) or auto: bfloat16 with AMX, openblas on AMD CPUs, else float32
 
 replay:
   strategy: baseline    # baseline, c, p, h, cp, ch, ph, chp (or CER, PER, HER, CPER, CHER, HPER, CHPER)

@@ -116,7 +116,47 @@ class PositionGoals(GoalFunctions):
         return torch.full(achieved_goal.shape[:-1] + (1,), self.step_reward)
 
 
-class MountainCarGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class GoalWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """A gymnasium task as a goal task: Dict observations (``observation``, ``achieved_goal``,
+    ``desired_goal``), the desired goal always the task's evaluation goal ``EVAL_GOAL`` (HER
+    supplies the others). A subclass says what is achieved (``achieved``, on an observation) and
+    in which space (``goal_space``), and how a step is scored (``step``)."""
+
+    EVAL_GOAL: float | tuple[float, ...]
+
+    def __init__(self, env: gym.Env, goal_space: spaces.Box):
+        gym.utils.RecordConstructorArgs.__init__(self)  # lets gymnasium's check_env rebuild it
+        super().__init__(env)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": env.observation_space,
+                "achieved_goal": goal_space,
+                "desired_goal": goal_space,
+            }
+        )
+        self.goal = np.array(np.atleast_1d(self.EVAL_GOAL), dtype=np.float32)
+
+    def achieved(self, obs) -> np.ndarray:
+        raise NotImplementedError
+
+    def _obs(self, obs):
+        # copies: observations that share an array change together (gymnasium's check_env)
+        return {
+            "observation": obs,
+            "achieved_goal": self.achieved(obs),
+            "desired_goal": self.goal.copy(),
+        }
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._on_reset(obs)
+        return self._obs(obs), {**info, "is_success": False}
+
+    def _on_reset(self, obs) -> None:
+        """What a subclass keeps of the first observation (the pre-step state of step 1)."""
+
+
+class MountainCarGoal(GoalWrapper):
     """MountainCar with goal = a car position; achieved goal = the car's position.
 
     The evaluation goal 0.55 with tolerance 0.05 makes success "0.5 <= x <= 0.6", and x never
@@ -128,26 +168,11 @@ class MountainCarGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
     goals = PositionGoals(tol=0.05, step_reward=-1.0)
 
     def __init__(self, env: gym.Env):
-        gym.utils.RecordConstructorArgs.__init__(self)  # lets gymnasium's check_env rebuild it
-        super().__init__(env)
         low, high = env.observation_space.low, env.observation_space.high
-        pos = spaces.Box(low[:1], high[:1], dtype=np.float32)
-        self.observation_space = spaces.Dict(
-            {"observation": env.observation_space, "achieved_goal": pos, "desired_goal": pos}
-        )
-        self.goal = np.array([self.EVAL_GOAL], dtype=np.float32)
+        super().__init__(env, spaces.Box(low[:1], high[:1], dtype=np.float32))
 
-    def _obs(self, obs):
-        # copies: observations that share an array change together (gymnasium's check_env)
-        return {
-            "observation": obs,
-            "achieved_goal": obs[:1].copy(),
-            "desired_goal": self.goal.copy(),
-        }
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        return self._obs(obs), {**info, "is_success": False}
+    def achieved(self, obs) -> np.ndarray:
+        return obs[:1].copy()
 
     def step(self, action):
         obs, reward, _, truncated, info = self.env.step(action)
@@ -208,7 +233,7 @@ class PendulumGoals(GoalFunctions):
         return angle_normalize(achieved_goal - desired_goal).abs() <= self.tol
 
 
-class PendulumGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class PendulumGoal(GoalWrapper):
     """Pendulum with goal = a target angle (radians); achieved goal = the pole's angle. With the
     evaluation goal 0 (upright) the reward is the original one."""
 
@@ -216,22 +241,13 @@ class PendulumGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
     goals = PendulumGoals()
 
     def __init__(self, env: gym.Env):
-        gym.utils.RecordConstructorArgs.__init__(self)  # lets gymnasium's check_env rebuild it
-        super().__init__(env)
-        angle = spaces.Box(-np.pi, np.pi, (1,), dtype=np.float32)
-        self.observation_space = spaces.Dict(
-            {"observation": env.observation_space, "achieved_goal": angle, "desired_goal": angle}
-        )
-        self.goal = np.array([self.EVAL_GOAL], dtype=np.float32)
+        super().__init__(env, spaces.Box(-np.pi, np.pi, (1,), dtype=np.float32))
 
-    def _obs(self, obs):
-        angle = np.array([np.arctan2(obs[1], obs[0])], dtype=np.float32)
-        return {"observation": obs, "achieved_goal": angle, "desired_goal": self.goal.copy()}
+    def achieved(self, obs) -> np.ndarray:
+        return np.array([np.arctan2(obs[1], obs[0])], dtype=np.float32)
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
+    def _on_reset(self, obs) -> None:
         self._last = self._obs(obs)
-        return self._last, {**info, "is_success": False}
 
     def step(self, action):
         before = self._last
@@ -303,7 +319,7 @@ class LunarLanderGoals(GoalFunctions):
         return (achieved_goal - desired_goal).norm(dim=-1, keepdim=True) <= 0.2
 
 
-class LunarLanderGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class LunarLanderGoal(GoalWrapper):
     """LunarLander (discrete or continuous) with goal = a landing point (x, y); achieved goal =
     the lander's position. With the evaluation goal (0, 0), the pad, the reward is the env's own
     (to float32 rounding of the observations, ~1e-5)."""
@@ -311,27 +327,15 @@ class LunarLanderGoal(gym.Wrapper, gym.utils.RecordConstructorArgs):
     EVAL_GOAL = (0.0, 0.0)
 
     def __init__(self, env: gym.Env):
-        gym.utils.RecordConstructorArgs.__init__(self)  # lets gymnasium's check_env rebuild it
-        super().__init__(env)
-        self.goals = LunarLanderGoals(continuous=env.unwrapped.continuous)
         box = env.observation_space
-        pos = spaces.Box(box.low[:2], box.high[:2], dtype=np.float32)
-        self.observation_space = spaces.Dict(
-            {"observation": box, "achieved_goal": pos, "desired_goal": pos}
-        )
-        self.goal = np.array(self.EVAL_GOAL, dtype=np.float32)
+        super().__init__(env, spaces.Box(box.low[:2], box.high[:2], dtype=np.float32))
+        self.goals = LunarLanderGoals(continuous=env.unwrapped.continuous)
 
-    def _obs(self, obs):
-        return {
-            "observation": obs,
-            "achieved_goal": obs[:2].copy(),
-            "desired_goal": self.goal.copy(),
-        }
+    def achieved(self, obs) -> np.ndarray:
+        return obs[:2].copy()
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
+    def _on_reset(self, obs) -> None:
         self._prev = obs
-        return self._obs(obs), {**info, "is_success": False}
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)

@@ -37,8 +37,8 @@ study:
       recipe: dqn
       seeds: 5
       overrides: {total_frames: 120_000}
-    # DDPG cells: float32 matmuls pinned (auto picks bfloat16 on CPUs with AMX only, which
-    # would make a cell's runs differ by the machine they ran on)
+    # DDPG cells: float32 matmuls in torch's BLAS pinned (auto picks bfloat16 on CPUs with AMX
+    # and OpenBLAS on AMD CPUs, which would make a cell's runs differ by the machine they ran on)
     Pendulum-v1-goal:             # scored at the eval goal: Pendulum's own reward
       recipe: ddpg
       # evals every 2 episodes: every 10 (2,000 steps) was the seeds' whole spread of steps
