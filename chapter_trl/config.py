@@ -145,14 +145,31 @@ def _require(ok: bool, key: str, value, allowed: str) -> None:
         raise ConfigError(f"{key}={value!r} is not allowed; {key} must be {allowed}")
 
 
-def validate(cfg: DictConfig, action: str) -> None:
+def validate(cfg: DictConfig, action: str, make_agent=None) -> None:
     """Raise ConfigError for the first bad value; ``action`` is the algorithm's action kind.
-    Types were checked when the config was composed (``chapter_trl/schema.py``)."""
+    Types were checked when the config was composed (``chapter_trl/schema.py``). The keys every
+    recipe has are checked here; an algorithm checks its own (exploration, target, learning
+    rates) in ``check_config(cfg)`` beside its ``make_agent``, found from ``make_agent``."""
     task = get_task(cfg.task)  # unknown task -> ValueError listing the known ones
     _check_run(cfg, task, action)
     _check_learning(cfg)
-    _check_exploration(cfg, action)
+    frames = cfg.exploration.get("annealing_frames")
+    _require(frames is None or frames >= 1, "exploration.annealing_frames", frames, ">= 1")
+    algorithm_checks(make_agent)(cfg)
     _check_eval_and_logging(cfg)
+
+
+def algorithm_checks(make_agent):
+    """``check_config`` of the module that defines ``make_agent`` (a no-op if it has none)."""
+    import sys
+
+    module = sys.modules.get(getattr(make_agent, "__module__", None) or "")
+    return getattr(module, "check_config", lambda cfg: None)
+
+
+def require(ok: bool, key: str, value, allowed: str) -> None:
+    """Raise ConfigError naming ``key``, its ``value`` and what is ``allowed`` unless ``ok``."""
+    _require(ok, key, value, allowed)
 
 
 def _check_run(cfg: DictConfig, task, action: str) -> None:
@@ -207,11 +224,8 @@ def _check_run(cfg: DictConfig, task, action: str) -> None:
 
 
 def _check_learning(cfg: DictConfig) -> None:
-    """Optimiser, loss, network, replay buffer and target network."""
+    """Optimiser, loss, network and replay buffer."""
     _require(cfg.optim.utd > 0, "optim.utd", cfg.optim.utd, "> 0 (updates per collected frame)")
-    for key in ("lr", "lr_actor", "lr_critic"):
-        if key in cfg.optim:
-            _require(cfg.optim[key] > 0, f"optim.{key}", cfg.optim[key], "> 0")
     _require(0 < cfg.loss.gamma <= 1, "loss.gamma", cfg.loss.gamma, "in (0, 1]")
     _require(
         cfg.loss.loss_function in LOSS_FUNCTIONS,
@@ -244,47 +258,6 @@ def _check_learning(cfg: DictConfig) -> None:
         cfg.replay.batch_size,
         f"in [1, replay.capacity={cfg.replay.capacity}]",
     )
-    _require(
-        cfg.target.type in ("hard", "soft"), "target.type", cfg.target.type, "'hard' or 'soft'"
-    )
-    if cfg.target.type == "soft":
-        _require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
-    else:
-        _require(
-            "hard_every" in cfg.target,
-            "target.type",
-            cfg.target.type,
-            "'soft' for this recipe (it has no target.hard_every)",
-        )
-        _require(cfg.target.hard_every >= 1, "target.hard_every", cfg.target.hard_every, ">= 1")
-
-
-def _check_exploration(cfg: DictConfig, action: str) -> None:
-    """Epsilon-greedy (DQN) or action noise and the algorithm (DDPG/TD3)."""
-    if "eps_init" in cfg.get("exploration", {}):
-        for key in ("eps_init", "eps_end"):
-            value = cfg.exploration[key]
-            _require(0 <= value <= 1, f"exploration.{key}", value, "in [0, 1]")
-        _require(
-            cfg.exploration.eps_end <= cfg.exploration.eps_init,
-            "exploration.eps_end",
-            cfg.exploration.eps_end,
-            f"<= exploration.eps_init={cfg.exploration.eps_init}",
-        )
-    frames = cfg.exploration.get("annealing_frames")
-    _require(frames is None or frames >= 1, "exploration.annealing_frames", frames, ">= 1")
-    if action == "continuous":
-        from chapter_trl.algos.ddpg import ALGOS, NOISES
-
-        _require(cfg.algo in ALGOS, "algo", cfg.algo, f"one of {', '.join(ALGOS)}")
-        x = cfg.exploration
-        _require(x.noise in NOISES, "exploration.noise", x.noise, f"one of {', '.join(NOISES)}")
-        for key in ("sigma_init", "sigma_end"):
-            _require(x[key] >= 0, f"exploration.{key}", x[key], ">= 0")
-        if cfg.algo == "td3":
-            _require(cfg.td3.policy_delay >= 1, "td3.policy_delay", cfg.td3.policy_delay, ">= 1")
-            for key in ("policy_noise", "noise_clip"):
-                _require(cfg.td3[key] >= 0, f"td3.{key}", cfg.td3[key], ">= 0")
 
 
 def _check_eval_and_logging(cfg: DictConfig) -> None:

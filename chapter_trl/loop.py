@@ -154,7 +154,7 @@ class Run:
 def setup(cfg: DictConfig, make_agent, action: str) -> Run:
     """Check the config, build every component, restore them when resuming. Everything that
     can reject the config runs before the first env step."""
-    validate(cfg, action)
+    validate(cfg, action, make_agent)
     task = get_task(cfg.task)
     rb = build_replay_buffer(cfg, task)
     run_dir, resuming = resolve_run_dir(cfg)

@@ -199,3 +199,18 @@ def test_a_study_cell_that_is_not_a_mapping_is_named():
     study = OmegaConf.create({"name": "x", "seeds": 1, "cells": {"CartPole-v1": "dqn"}})
     with pytest.raises(ConfigError, match=r"study.cells.CartPole-v1='dqn' is not a cell"):
         cells(study)
+
+
+def test_an_algorithm_checks_its_own_keys_beside_its_make_agent():
+    """config.validate checks the keys every recipe has and calls the check_config of the
+    module that defines make_agent: DQN's epsilon and DDPG's noise are theirs to check."""
+    from chapter_trl.algos import ddpg, dqn
+    from chapter_trl.config import ConfigError, algorithm_checks, load_config, validate
+
+    assert algorithm_checks(dqn.make_agent) is dqn.check_config
+    assert algorithm_checks(ddpg.make_agent) is ddpg.check_config
+    cfg = load_config("dqn", ["exploration.eps_init=1.5"])
+    validate(cfg, "discrete")  # without the algorithm: only the shared keys
+    with pytest.raises(ConfigError, match=r"exploration.eps_init=1.5"):
+        validate(cfg, "discrete", dqn.make_agent)
+    algorithm_checks(lambda cfg, env: None)(cfg)  # a module without check_config: no check

@@ -3,6 +3,7 @@ interrupted ones resumed, and the shipped studies sweep exactly their cells."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import re
@@ -17,7 +18,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from chapter_trl.config import CONFIG_DIR, ConfigError, load_config, validate
-from chapter_trl.study import cells, config_hash, run_config, run_job
+from chapter_trl.study import RECIPES, cells, config_hash, run_config, run_job
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = sorted(p.stem for p in (CONFIG_DIR / "study").glob("*.yaml"))
@@ -59,7 +60,8 @@ def test_shipped_study_sweeps_its_cells_and_every_run_validates(name):
     for cell in study_cells.values():
         for strategy in cell.strategies:
             run = run_config(cfg.study, cell, strategy, seed=0)
-            validate(run, "discrete" if cell.recipe == "dqn" else "continuous")
+            module, action = RECIPES[cell.recipe]
+            validate(run, action, importlib.import_module(module).make_agent)
             assert run.replay.strategy == strategy and run.task == cell.task
             assert run.checkpoint.keep_final is False and run.stop_on_convergence is False
             names.add(Path(run.run_dir).name)

@@ -23,6 +23,7 @@ from chapter_trl.algos.base import (
     policy_in_keys,
 )
 from chapter_trl.algos.lean import ForeachSoftUpdate, LeanDDPGLoss, LeanTD3Loss, lean_kwargs
+from chapter_trl.config import require
 
 ALGOS = ("ddpg", "td3")
 NOISES = ("gaussian", "ou")
@@ -107,6 +108,29 @@ def make_loss(cfg, actor, critic, env: EnvBase):
         )
     loss.make_value_estimator(gamma=cfg.loss.gamma)
     return loss
+
+
+def check_config(cfg) -> None:
+    """DDPG's and TD3's own keys (``config.validate`` checks those every recipe has)."""
+    for key in ("lr_actor", "lr_critic"):
+        require(cfg.optim[key] > 0, f"optim.{key}", cfg.optim[key], "> 0")
+    require(cfg.target.type in ("hard", "soft"), "target.type", cfg.target.type, "'hard' or 'soft'")
+    require(
+        cfg.target.type == "soft",
+        "target.type",
+        cfg.target.type,
+        "'soft' for this recipe (it has no target.hard_every)",
+    )
+    require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
+    require(cfg.algo in ALGOS, "algo", cfg.algo, f"one of {', '.join(ALGOS)}")
+    x = cfg.exploration
+    require(x.noise in NOISES, "exploration.noise", x.noise, f"one of {', '.join(NOISES)}")
+    for key in ("sigma_init", "sigma_end"):
+        require(x[key] >= 0, f"exploration.{key}", x[key], ">= 0")
+    if cfg.algo == "td3":
+        require(cfg.td3.policy_delay >= 1, "td3.policy_delay", cfg.td3.policy_delay, ">= 1")
+        for key in ("policy_noise", "noise_clip"):
+            require(cfg.td3[key] >= 0, f"td3.{key}", cfg.td3[key], ">= 0")
 
 
 def make_agent(cfg, env: EnvBase) -> Agent:

@@ -19,6 +19,7 @@ from chapter_trl.algos.lean import (
     run_layers,
 )
 from chapter_trl.algos.torchrl_internals import qvalue_actor_network
+from chapter_trl.config import require
 
 
 def make_model(cfg, env: EnvBase) -> QValueActor:
@@ -90,6 +91,30 @@ class EpsilonGreedyQPolicy(TensorDictModuleBase):
             action = torch.where(explore, uniform, action)
         tensordict.set("action", action)
         return tensordict
+
+
+def check_config(cfg) -> None:
+    """DQN's own keys (``config.validate`` checks those every recipe has)."""
+    require(cfg.optim.lr > 0, "optim.lr", cfg.optim.lr, "> 0")
+    for key in ("eps_init", "eps_end"):
+        value = cfg.exploration[key]
+        require(0 <= value <= 1, f"exploration.{key}", value, "in [0, 1]")
+    require(
+        cfg.exploration.eps_end <= cfg.exploration.eps_init,
+        "exploration.eps_end",
+        cfg.exploration.eps_end,
+        f"<= exploration.eps_init={cfg.exploration.eps_init}",
+    )
+    check_target(cfg)
+
+
+def check_target(cfg) -> None:
+    """``target.type`` hard (a copy every ``hard_every`` updates) or soft (``tau``)."""
+    require(cfg.target.type in ("hard", "soft"), "target.type", cfg.target.type, "'hard' or 'soft'")
+    if cfg.target.type == "soft":
+        require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
+    else:
+        require(cfg.target.hard_every >= 1, "target.hard_every", cfg.target.hard_every, ">= 1")
 
 
 def make_agent(cfg, env: EnvBase) -> Agent:
