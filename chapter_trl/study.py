@@ -102,6 +102,28 @@ def config_hash(cfg: DictConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
+def sweep_value(what: str, study: DictConfig) -> str:
+    """The sweeper's ``seed``, ``cell`` or ``strategy`` list, from the study's cells (so a study
+    file lists its cells once): every cell, the strategies any cell runs (in ``STRATEGIES``'
+    order, then others as given) and ``range(n)`` for the most seeds a cell has. Resolves
+    ``${study_sweep:<what>,${study}}`` in ``conf/study.yaml``."""
+    cs = cells(study)
+    if what == "cell":
+        return ",".join(cs)
+    if what == "strategy":
+        used = [s for c in cs.values() for s in c.strategies]
+        return ",".join(
+            [s for s in STRATEGIES if s in used]
+            + [s for s in dict.fromkeys(used) if s not in STRATEGIES]
+        )
+    if what == "seed":
+        return f"range({max(c.seeds for c in cs.values())})"
+    raise ValueError(f"study_sweep:{what} is not a sweep parameter; one of seed, cell, strategy")
+
+
+OmegaConf.register_new_resolver("study_sweep", sweep_value, replace=True)
+
+
 def run_config(study: DictConfig, cell: Cell, strategy: str, seed: int) -> DictConfig:
     """The recipe config of one job, with its run folder under ``<study.dir>/runs``."""
     cfg = load_config(

@@ -14,6 +14,11 @@ strategy: null
 
 hydra:
   mode: MULTIRUN
+  sweeper:
+    params:           # from the study's cells (chapter_trl/study.py: sweep_value); the first varies slowest
+      seed: ${study_sweep:seed,${study}}
+      cell: ${study_sweep:cell,${study}}
+      strategy: ${study_sweep:strategy,${study}}
   sweep:
     dir: ${study.dir}/hydra   # hydra's multirun.yaml (and submitit's job logs)
     subdir: .

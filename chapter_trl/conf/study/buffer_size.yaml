@@ -21,10 +21,3 @@ study:
     LunarLander-v3-cap1e4: {recipe: dqn, task: LunarLander-v3, seeds: 3, strategies: [baseline, c], overrides: {total_frames: 300_000, replay.capacity: 10_000}}
     LunarLander-v3-cap1e5: {recipe: dqn, task: LunarLander-v3, seeds: 3, strategies: [baseline, c], overrides: {total_frames: 300_000, replay.capacity: 100_000}}
     LunarLander-v3-cap1e6: {recipe: dqn, task: LunarLander-v3, seeds: 3, strategies: [baseline, c], overrides: {total_frames: 300_000, replay.capacity: 1_000_000}}
-
-hydra:
-  sweeper:
-    params:
-      seed: range(5)
-      cell: CartPole-v1-cap1e3,CartPole-v1-cap1e4,CartPole-v1-cap1e5,CartPole-v1-cap1e6,LunarLander-v3-cap1e3,LunarLander-v3-cap1e4,LunarLander-v3-cap1e5,LunarLander-v3-cap1e6
-      strategy: baseline,c

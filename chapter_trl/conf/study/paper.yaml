@@ -51,10 +51,3 @@ study:
       recipe: dqn
       seeds: 5
       overrides: {total_frames: 100_000}
-
-hydra:
-  sweeper:
-    params:                       # the first varies slowest: every cell gets seed 0 before seed 1
-      seed: range(10)
-      cell: CartPole-v1,Acrobot-v1,BitFlip-20,MountainCar-v0-goal,Pendulum-v1-goal,FetchReach-v4,LunarLander-v3-goal
-      strategy: baseline,c,p,h,cp,ch,ph,chp

@@ -20,10 +20,3 @@ study:
     MountainCarContinuous-v0-goal:
       recipe: ddpg
       overrides: {total_frames: 300_000}
-
-hydra:
-  sweeper:
-    params:           # the strategies the issue's backlog runs first lead: baseline, c, p, h
-      seed: range(3)
-      cell: LunarLanderContinuous-v3-goal,MountainCarContinuous-v0-goal
-      strategy: baseline,c,p,h,cp,ch,ph,chp

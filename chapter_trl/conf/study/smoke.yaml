@@ -16,10 +16,3 @@ study:
     CartPole-v1:
       recipe: dqn
       strategies: [baseline, c]
-
-hydra:
-  sweeper:
-    params:
-      seed: range(2)
-      cell: CartPole-v1
-      strategy: baseline,c

@@ -22,10 +22,3 @@ study:
       recipe: dqn
       strategies: [p, ph]
       overrides: {total_frames: 100_000}
-
-hydra:
-  sweeper:
-    params:
-      seed: range(5)
-      cell: CartPole-v1,LunarLander-v3-goal
-      strategy: p,ph
