@@ -1,5 +1,6 @@
 # A study: hydra multirun over (seed, cell, strategy), one recipe run per job (chapter_trl/study.py).
-# The study file (study/<name>.yaml) names its cells and the sweep; a launcher config runs the jobs.
+# The study file (study/<name>.yaml) names its cells; the sweep is made from them (below); a
+# launcher config runs the jobs.
 defaults:
   - study: paper
   - override hydra/launcher: local   # local (joblib), slurm (submitit) or ray_cluster
