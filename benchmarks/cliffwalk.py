@@ -99,16 +99,19 @@ class Tabular:
         return self.sq / self.pairs
 
 
-def learn(method: str, n: int, seed: int, tol: float, max_updates: int) -> dict:
+def learn(method: str, n: int, seed: int, tol: float, max_updates: int, initial="max") -> dict:
     rng = np.random.default_rng(seed)
     rows, right = cliffwalk_memory(n, rng)
     agent = Tabular(n, right, rng)
     torch.manual_seed(seed)
     np.random.seed(seed)  # TorchRL's PrioritizedSampler draws with numpy's global RNG
     start = time.perf_counter()
-    updates = {"uniform": _uniform, "oracle": _oracle}.get(method, _prioritized)(
-        method, rows, agent, tol, max_updates
-    )
+    if method in ("uniform", "oracle"):
+        updates = {"uniform": _uniform, "oracle": _oracle}[method](
+            method, rows, agent, tol, max_updates
+        )
+    else:
+        updates = _prioritized(method, rows, agent, tol, max_updates, initial)
     return {
         "n": n,
         "method": method,
@@ -141,12 +144,20 @@ def _uniform(method, rows, agent, tol, max_updates) -> int | None:
     return None
 
 
-def _prioritized(method, rows, agent, tol, max_updates) -> int | None:
+def _prioritized(method, rows, agent, tol, max_updates, initial="max") -> int | None:
+    """``initial``: "max", every stored transition at the maximal priority (Algorithm 1's rule for
+    new transitions: each is replayed at least once); "td", at the |delta| of the initial Q (one
+    pass over the memory, counted as no updates)."""
     variant = "proportional" if method == "proportional" else "rank"
     rb = _buffer("p", rows, alpha=ALPHA[variant], beta=0.0, prioritization=variant)
     sampler, storage = rb.sampler, rb.storage
     if variant == "rank":
         sampler.sort_every = SORT_EVERY[method]
+    if initial == "td":
+        deltas = [abs(agent.delta(*row)) for row in rows]
+        rb.update_priority(torch.arange(len(rows)), torch.tensor(deltas))
+        if variant == "rank":
+            sampler.sort()
     for done in range(1, max_updates + 1):
         index, _ = sampler.sample(storage, 1)
         s, a, r, s2, terminal = rows[int(index[0])]
@@ -226,11 +237,18 @@ def summary(rows: list[dict]) -> dict:
     ratios = {}
     if largest is not None:
         base = table["uniform"][largest]["median"]
-        ratios = {m: table[m][largest]["median"] / base for m in METHODS if m != "uniform"}
+        ratios = {
+            m: table[m][largest]["median"] / base
+            for m in METHODS
+            if m != "uniform" and largest in table[m]
+        }
     return {
         "median_updates": {m: {n: v["median"] for n, v in t.items()} for m, t in table.items()},
         "largest_n": largest,
         "ratio_to_uniform_at_largest_n": ratios,
+        "seeds_at_largest_n": {
+            m: len([r for r in rows if r["method"] == m and r["n"] == largest]) for m in METHODS
+        },
     }
 
 
@@ -241,8 +259,18 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     parser.add_argument("--tol", type=float, default=1e-3)
     parser.add_argument("--cap", type=int, default=50_000_000, help="updates before giving up")
-    parser.add_argument("--out", type=Path, default=RESULTS / "cliffwalk.jsonl")
+    parser.add_argument(
+        "--initial",
+        choices=["max", "td"],
+        default="max",
+        help="the stored transitions' first priority: the maximal one (Algorithm 1), or the "
+        "|delta| of the initial Q (results in cliffwalk_td_init.jsonl)",
+    )
+    parser.add_argument("--out", type=Path)
     args = parser.parse_args()
+    if args.out is None:
+        name = "cliffwalk.jsonl" if args.initial == "max" else "cliffwalk_td_init.jsonl"
+        args.out = RESULTS / name
     torch.set_num_threads(1)
     results = Results(args.out, key=("n", "method", "seed", "tol"))
     for n in args.ns:
@@ -250,7 +278,9 @@ def main() -> None:
             for seed in args.seeds:
                 if results.has(n=n, method=method, seed=seed, tol=args.tol):
                     continue
-                row = learn(method, n, seed, args.tol, args.cap) | {"cap": args.cap}
+                row = learn(method, n, seed, args.tol, args.cap, args.initial) | {"cap": args.cap}
+                if args.initial != "max":
+                    row["initial"] = args.initial
                 results.add(row)
                 print(json.dumps(row), flush=True)
     rows = [r for r in results.rows if r["tol"] == args.tol]
