@@ -36,6 +36,7 @@ of output is one JSON object with the medians and each method's ratio to uniform
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 from pathlib import Path
@@ -106,12 +107,10 @@ def learn(method: str, n: int, seed: int, tol: float, max_updates: int, initial=
     torch.manual_seed(seed)
     np.random.seed(seed)  # TorchRL's PrioritizedSampler draws with numpy's global RNG
     start = time.perf_counter()
-    if method in ("uniform", "oracle"):
-        updates = {"uniform": _uniform, "oracle": _oracle}[method](
-            method, rows, agent, tol, max_updates
-        )
-    else:
-        updates = _prioritized(method, rows, agent, tol, max_updates, initial)
+    prioritized = functools.partial(_prioritized, initial=initial)
+    updates = {"uniform": _uniform, "oracle": _oracle}.get(method, prioritized)(
+        method, rows, agent, tol, max_updates
+    )
     return {
         "n": n,
         "method": method,
@@ -235,7 +234,7 @@ def summary(rows: list[dict]) -> dict:
     common = set.intersection(*(set(t) for t in table.values() if t)) if rows else set()
     largest = max(common) if common else None
     ratios = {}
-    if largest is not None:
+    if largest is not None and largest in table["uniform"]:  # ratios need uniform's run
         base = table["uniform"][largest]["median"]
         ratios = {
             m: table[m][largest]["median"] / base

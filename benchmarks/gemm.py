@@ -29,7 +29,7 @@ import sys
 import time
 from pathlib import Path
 
-from throughput import AVX2_ENV, AVX2_XLA, ONE_THREAD_XLA
+from throughput import worker_env as throughput_worker_env
 
 ROOT = Path(__file__).resolve().parents[1]
 # (name, m, k, n): an [m, k] @ [k, n] product
@@ -88,14 +88,9 @@ def worker(lib: str, seconds: float, core: int | None = None) -> dict:
 
 
 def worker_env(lib: str, isa: str | None) -> dict:
-    env = dict(os.environ)
+    """benchmarks/throughput.py's worker environment, with numpy's BLAS at one thread too."""
+    env = throughput_worker_env(lib, isa)
     env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = env["MKL_NUM_THREADS"] = "1"
-    xla = [ONE_THREAD_XLA]
-    if isa == "avx2":
-        env.update(AVX2_ENV)
-        xla.append(AVX2_XLA)
-    if lib == "jax":
-        env["XLA_FLAGS"] = " ".join([env.get("XLA_FLAGS", ""), *xla]).strip()
     return env
 
 

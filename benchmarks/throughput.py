@@ -320,15 +320,19 @@ AVX2_ENV = {
 AVX2_XLA = "--xla_cpu_max_isa=AVX2"
 
 
+# the libraries that run on JAX (SBX here, plain JAX in benchmarks/gemm.py)
+JAX_LIBS = ("sbx", "jax")
+
+
 def worker_env(lib: str, isa: str | None = None) -> dict:
-    """One thread for every library: torch.set_num_threads(1) in the worker, and for SBX the
-    XLA flags that keep JAX's CPU backend to one thread. ``isa="avx2"``: ``AVX2_ENV``."""
+    """A worker's environment: for JAX, the XLA flags meant to keep its CPU backend to one
+    thread (the pinning in ``worker`` is what holds it); ``isa="avx2"``: ``AVX2_ENV``."""
     env = dict(os.environ)
     xla = [ONE_THREAD_XLA]
     if isa == "avx2":
         env.update(AVX2_ENV)
         xla.append(AVX2_XLA)
-    if lib == "sbx":
+    if lib in JAX_LIBS:
         env["XLA_FLAGS"] = " ".join([env.get("XLA_FLAGS", ""), *xla]).strip()
     return env
 

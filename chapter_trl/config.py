@@ -75,7 +75,7 @@ def tuned_file(name: str, cfg: DictConfig) -> Path | None:
     if cfg.tuned != "auto":
         path = folder / f"{cfg.tuned}.yaml"
         known = sorted(p.stem for p in folder.glob("*.yaml"))
-        _require(path.exists(), "tuned", cfg.tuned, f"auto, none or one of {', '.join(known)}")
+        require(path.exists(), "tuned", cfg.tuned, f"auto, none or one of {', '.join(known)}")
         return path
     for task in (cfg.task, cfg.task.removesuffix("-goal")):
         if (folder / f"{task}.yaml").exists():
@@ -92,7 +92,7 @@ def tuned_overrides(name: str, cfg: DictConfig) -> list[str]:
     values = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
     if set(values) == {"same_as"}:  # another task's file, whose values the zoo repeats
         same = path.with_name(f"{values['same_as']}.yaml")
-        _require(same.exists(), f"same_as (in {path})", values["same_as"], "a tuned file's name")
+        require(same.exists(), f"same_as (in {path})", values["same_as"], "a tuned file's name")
         values = OmegaConf.to_container(OmegaConf.load(same), resolve=True)
     flat = flatten(values)
     values = [f"{key}={override_value(value)}" for key, value in flat.items()]
@@ -140,7 +140,8 @@ def override_value(value) -> str:
     return "null" if value is None else str(value)
 
 
-def _require(ok: bool, key: str, value, allowed: str) -> None:
+def require(ok: bool, key: str, value, allowed: str) -> None:
+    """Raise ConfigError naming ``key``, its ``value`` and what is ``allowed`` unless ``ok``."""
     if not ok:
         raise ConfigError(f"{key}={value!r} is not allowed; {key} must be {allowed}")
 
@@ -154,7 +155,7 @@ def validate(cfg: DictConfig, action: str, make_agent=None) -> None:
     _check_run(cfg, task, action)
     _check_learning(cfg)
     frames = cfg.exploration.get("annealing_frames")
-    _require(frames is None or frames >= 1, "exploration.annealing_frames", frames, ">= 1")
+    require(frames is None or frames >= 1, "exploration.annealing_frames", frames, ">= 1")
     algorithm_checks(make_agent)(cfg)
     _check_eval_and_logging(cfg)
 
@@ -167,55 +168,50 @@ def algorithm_checks(make_agent):
     return getattr(module, "check_config", lambda cfg: None)
 
 
-def require(ok: bool, key: str, value, allowed: str) -> None:
-    """Raise ConfigError naming ``key``, its ``value`` and what is ``allowed`` unless ``ok``."""
-    _require(ok, key, value, allowed)
-
-
 def _check_run(cfg: DictConfig, task, action: str) -> None:
     """Seed, threads, device, the task's action kind, the budget and the collector."""
-    _require(
+    require(
         0 <= cfg.seed < 2**32 - 10_000,  # the evaluator's seed is seed + 10,000
         "seed",
         cfg.seed,
         f"an integer >= 0 and < {2**32 - 10_000} (numpy seeds are unsigned 32-bit)",
     )
-    _require(cfg.num_threads >= 1, "num_threads", cfg.num_threads, "an integer >= 1")
+    require(cfg.num_threads >= 1, "num_threads", cfg.num_threads, "an integer >= 1")
     _check_device(cfg.device)
-    _require(
+    require(
         task.action == action,
         "task",
         cfg.task,
         f"a task with {action} actions for this recipe (it has {task.action} actions)",
     )
-    _require(cfg.total_frames > 0, "total_frames", cfg.total_frames, "a positive integer")
-    _require(
+    require(cfg.total_frames > 0, "total_frames", cfg.total_frames, "a positive integer")
+    require(
         cfg.collector.frames_per_batch > 0,
         "collector.frames_per_batch",
         cfg.collector.frames_per_batch,
         "a positive integer",
     )
     n_envs = cfg.collector.n_envs
-    _require(isinstance(n_envs, int) and n_envs >= 1, "collector.n_envs", n_envs, ">= 1")
-    _require(
+    require(isinstance(n_envs, int) and n_envs >= 1, "collector.n_envs", n_envs, ">= 1")
+    require(
         cfg.collector.frames_per_batch % n_envs == 0,
         "collector.frames_per_batch",
         cfg.collector.frames_per_batch,
         f"a multiple of collector.n_envs={n_envs}",
     )
-    _require(
+    require(
         0 <= cfg.collector.init_random_frames < cfg.total_frames,
         "collector.init_random_frames",
         cfg.collector.init_random_frames,
         f">= 0 and < total_frames={cfg.total_frames} (else the run makes no update)",
     )
-    _require(
+    require(
         cfg.collector.frames_per_batch <= cfg.total_frames,
         "collector.frames_per_batch",
         cfg.collector.frames_per_batch,
         f"<= total_frames={cfg.total_frames}",
     )
-    _require(
+    require(
         cfg.total_frames % n_envs == 0,
         "total_frames",
         cfg.total_frames,
@@ -225,34 +221,34 @@ def _check_run(cfg: DictConfig, task, action: str) -> None:
 
 def _check_learning(cfg: DictConfig) -> None:
     """Optimiser, loss, network and replay buffer."""
-    _require(cfg.optim.utd > 0, "optim.utd", cfg.optim.utd, "> 0 (updates per collected frame)")
-    _require(0 < cfg.loss.gamma <= 1, "loss.gamma", cfg.loss.gamma, "in (0, 1]")
-    _require(
+    require(cfg.optim.utd > 0, "optim.utd", cfg.optim.utd, "> 0 (updates per collected frame)")
+    require(0 < cfg.loss.gamma <= 1, "loss.gamma", cfg.loss.gamma, "in (0, 1]")
+    require(
         cfg.loss.loss_function in LOSS_FUNCTIONS,
         "loss.loss_function",
         cfg.loss.loss_function,
         f"one of {', '.join(LOSS_FUNCTIONS)}",
     )
     max_norm = cfg.optim.get("max_grad_norm")
-    _require(max_norm is None or max_norm > 0, "optim.max_grad_norm", max_norm, "null or > 0")
+    require(max_norm is None or max_norm > 0, "optim.max_grad_norm", max_norm, "null or > 0")
     hidden = list(cfg.network.hidden)
-    _require(all(h >= 1 for h in hidden), "network.hidden", hidden, "layer widths >= 1")
+    require(all(h >= 1 for h in hidden), "network.hidden", hidden, "layer widths >= 1")
     _check_replay(cfg)
     precision = cfg.loss.matmul_precision
-    _require(
+    require(
         precision in MATMUL_PRECISIONS,
         "loss.matmul_precision",
         precision,
         f"one of {', '.join(MATMUL_PRECISIONS)}",
     )
-    _require(
+    require(
         precision in ("float32", "auto") or cfg.loss.lean,
         "loss.matmul_precision",
         precision,
         "float32 or auto with loss.lean=false (TorchRL's own losses run in torch's float32)",
     )
-    _require(cfg.replay.capacity > 0, "replay.capacity", cfg.replay.capacity, "a positive integer")
-    _require(
+    require(cfg.replay.capacity > 0, "replay.capacity", cfg.replay.capacity, "a positive integer")
+    require(
         0 < cfg.replay.batch_size <= cfg.replay.capacity,
         "replay.batch_size",
         cfg.replay.batch_size,
@@ -261,37 +257,35 @@ def _check_learning(cfg: DictConfig) -> None:
 
 
 def _check_eval_and_logging(cfg: DictConfig) -> None:
-    _require(cfg.eval.episodes > 0, "eval.episodes", cfg.eval.episodes, "a positive integer")
-    _require(
+    require(cfg.eval.episodes > 0, "eval.episodes", cfg.eval.episodes, "a positive integer")
+    require(
         cfg.eval.every_episodes > 0,
         "eval.every_episodes",
         cfg.eval.every_episodes,
         "a positive integer",
     )
     every_frames, batch = cfg.eval.get("every_frames"), cfg.collector.frames_per_batch
-    _require(
+    require(
         every_frames is None or (every_frames > 0 and every_frames % batch == 0),
         "eval.every_frames",
         every_frames,
         f"null or a positive multiple of collector.frames_per_batch={batch} (evals run between "
         "batches)",
     )
-    _require(
+    require(
         cfg.eval.confirm_episodes >= 1,
         "eval.confirm_episodes",
         cfg.eval.confirm_episodes,
         "a positive integer (the confirmation run of a converged eval)",
     )
-    _require(
-        cfg.logger.every_updates >= 1, "logger.every_updates", cfg.logger.every_updates, ">= 1"
-    )
-    _require(
+    require(cfg.logger.every_updates >= 1, "logger.every_updates", cfg.logger.every_updates, ">= 1")
+    require(
         cfg.checkpoint.every_frames >= 0,
         "checkpoint.every_frames",
         cfg.checkpoint.every_frames,
         ">= 0 (0: only at the end)",
     )
-    _require(
+    require(
         cfg.logger.wandb.mode in WANDB_MODES,
         "logger.wandb.mode",
         cfg.logger.wandb.mode,
@@ -306,7 +300,7 @@ def _check_replay(cfg: DictConfig) -> None:
 
     r, n_envs = cfg.replay, cfg.collector.n_envs
     if "c" in parse_strategy(r.strategy):
-        _require(
+        require(
             r.n_latest >= 1 and r.n_latest * n_envs < r.batch_size,
             "replay.n_latest",
             r.n_latest,
@@ -323,7 +317,7 @@ def build_component(key: str, spec):
     from hydra.utils import instantiate
 
     plain = OmegaConf.to_container(spec, resolve=True) if isinstance(spec, DictConfig) else spec
-    _require(
+    require(
         isinstance(plain, dict) and "_target_" in plain,
         key,
         plain,
@@ -349,7 +343,7 @@ def _check_device(device: str) -> None:
         "cuda": torch.cuda.is_available(),
         "mps": torch.backends.mps.is_available(),
     }
-    _require(
+    require(
         available.get(kind, False),
         "device",
         device,

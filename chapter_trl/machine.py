@@ -14,25 +14,31 @@ ISA_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")
 
 
 @functools.cache
+def _first_cpu() -> dict[str, str]:
+    """The first processor's fields in /proc/cpuinfo ("model name", "flags", "vendor_id", ...);
+    empty where there is no such file."""
+    cpuinfo = Path("/proc/cpuinfo")
+    fields: dict[str, str] = {}
+    if cpuinfo.exists():
+        for line in cpuinfo.read_text().splitlines():
+            if not line.strip():
+                break  # the end of the first processor's block
+            key, _, value = line.partition(":")
+            fields.setdefault(key.strip(), value.strip())
+    return fields
+
+
+@functools.cache
 def cpu_info() -> dict:
     """{"model": the CPU's name, "isa": the ``ISA_FLAGS`` it has, "torch_capability": the vector
     ISA torch's kernels dispatch to, "blas": torch's BLAS and its version, "torch": torch's
     version}."""
     import torch
 
-    model, flags = platform.processor() or platform.machine(), set()
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.exists():
-        for line in cpuinfo.read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "model name":
-                model = value.strip()
-            elif key.strip() == "flags":
-                flags = set(value.split())
-            if model and flags:
-                break
+    cpu = _first_cpu()
+    flags = set(cpu.get("flags", "").split())
     return {
-        "model": model,
+        "model": cpu.get("model name") or platform.processor() or platform.machine(),
         "isa": [f for f in ISA_FLAGS if f in flags],
         "torch_capability": torch.backends.cpu.get_cpu_capability(),
         "blas": torch_blas(),
@@ -51,16 +57,9 @@ def torch_blas() -> str:
     return f"{name} {version.group(1)}" if name == "mkl" and version else name
 
 
-@functools.cache
 def cpu_vendor() -> str:
     """/proc/cpuinfo's ``vendor_id`` ("AuthenticAMD", "GenuineIntel"), or "" where there is none."""
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.exists():
-        for line in cpuinfo.read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "vendor_id":
-                return value.strip()
-    return ""
+    return _first_cpu().get("vendor_id", "")
 
 
 def set_threads(n: int) -> None:

@@ -10,6 +10,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.modules import MLP
 from torchrl.objectives import LossModule
 
+from chapter_trl.config import require
+
 
 def policy_in_keys(env) -> list[str]:
     """What a policy reads: the observation, and on goal tasks the desired goal too. The goal is
@@ -260,3 +262,19 @@ class Agent:
     def metrics(self) -> dict[str, float]:
         eps = getattr(self.exploration, "eps", None)
         return {} if eps is None else {"epsilon": float(eps)}
+
+
+def check_target(cfg, hard: bool) -> None:
+    """``target.type``: ``soft`` (``tau``) or, where the recipe has it (``hard``), ``hard`` (a copy
+    every ``hard_every`` updates)."""
+    require(cfg.target.type in ("hard", "soft"), "target.type", cfg.target.type, "'hard' or 'soft'")
+    if cfg.target.type == "soft":
+        require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
+    else:
+        require(
+            hard,
+            "target.type",
+            cfg.target.type,
+            "'soft' for this recipe (it has no target.hard_every)",
+        )
+        require(cfg.target.hard_every >= 1, "target.hard_every", cfg.target.hard_every, ">= 1")

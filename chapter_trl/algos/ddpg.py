@@ -18,6 +18,7 @@ from chapter_trl.algos.base import (
     Agent,
     ConcatMLP,
     RunningNorm,
+    check_target,
     make_adam,
     policy_in_dim,
     policy_in_keys,
@@ -114,14 +115,7 @@ def check_config(cfg) -> None:
     """DDPG's and TD3's own keys (``config.validate`` checks those every recipe has)."""
     for key in ("lr_actor", "lr_critic"):
         require(cfg.optim[key] > 0, f"optim.{key}", cfg.optim[key], "> 0")
-    require(cfg.target.type in ("hard", "soft"), "target.type", cfg.target.type, "'hard' or 'soft'")
-    require(
-        cfg.target.type == "soft",
-        "target.type",
-        cfg.target.type,
-        "'soft' for this recipe (it has no target.hard_every)",
-    )
-    require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
+    check_target(cfg, hard=False)
     require(cfg.algo in ALGOS, "algo", cfg.algo, f"one of {', '.join(ALGOS)}")
     x = cfg.exploration
     require(x.noise in NOISES, "exploration.noise", x.noise, f"one of {', '.join(NOISES)}")

@@ -9,7 +9,14 @@ from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-from chapter_trl.algos.base import Agent, ConcatMLP, make_adam, policy_in_dim, policy_in_keys
+from chapter_trl.algos.base import (
+    Agent,
+    ConcatMLP,
+    check_target,
+    make_adam,
+    policy_in_dim,
+    policy_in_keys,
+)
 from chapter_trl.algos.lean import (
     ForeachHardUpdate,
     ForeachSoftUpdate,
@@ -105,16 +112,7 @@ def check_config(cfg) -> None:
         cfg.exploration.eps_end,
         f"<= exploration.eps_init={cfg.exploration.eps_init}",
     )
-    check_target(cfg)
-
-
-def check_target(cfg) -> None:
-    """``target.type`` hard (a copy every ``hard_every`` updates) or soft (``tau``)."""
-    require(cfg.target.type in ("hard", "soft"), "target.type", cfg.target.type, "'hard' or 'soft'")
-    if cfg.target.type == "soft":
-        require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
-    else:
-        require(cfg.target.hard_every >= 1, "target.hard_every", cfg.target.hard_every, ">= 1")
+    check_target(cfg, hard=True)
 
 
 def make_agent(cfg, env: EnvBase) -> Agent:

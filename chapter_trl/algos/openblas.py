@@ -32,11 +32,15 @@ def _library() -> ctypes.CDLL | None:
     return None
 
 
-def _function(suffixes: tuple[str, ...], name: str):
+def _function(name: str):
+    """OpenBLAS's ``name`` function in numpy's library (its symbols carry scipy's prefix and the
+    64-bit-integer suffix), or None."""
     lib = _library()
+    if lib is None:
+        return None
     for prefix in ("scipy_openblas_", "openblas_"):
-        for suffix in suffixes:
-            f = getattr(lib, f"{prefix}{name}{suffix}", None) if lib else None
+        for suffix in ("64_", ""):
+            f = getattr(lib, f"{prefix}{name}{suffix}", None)
             if f is not None:
                 return f
     return None
@@ -44,19 +48,19 @@ def _function(suffixes: tuple[str, ...], name: str):
 
 def available() -> bool:
     """Whether numpy's BLAS is an OpenBLAS whose thread count this module can set."""
-    return _function(("64_", ""), "set_num_threads") is not None
+    return _function("set_num_threads") is not None
 
 
 def set_threads(n: int) -> None:
     """Hold numpy's OpenBLAS to ``n`` threads (its default is one per core)."""
-    f = _function(("64_", ""), "set_num_threads")
+    f = _function("set_num_threads")
     if f is None:
         raise RuntimeError("numpy's BLAS is not an OpenBLAS this module can find")
     f(ctypes.c_int(n))
 
 
 def threads() -> int:
-    f = _function(("64_", ""), "get_num_threads")
+    f = _function("get_num_threads")
     return int(f()) if f is not None else 0
 
 
