@@ -237,8 +237,11 @@ def test_trajectories_in_a_two_dimensional_storage_are_refused_by_ours():
 
 # --- HER (test_her.py) ---------------------------------------------------------------------------
 # TorchRL's HERReplayBuffer relabels a fraction her_ratio of each batch (its first rows); ours a
-# fraction k/(k+1) (rows marked "her_relabelled"). Same data, same checks.
-HER_BUFFERS = ["torchrl", "ours"]
+# fraction k/(k+1) (rows marked "her_relabelled"); ours in store mode writes k relabelled copies of
+# each step when its episode ends (TorchRL has no such mode: its scenarios run on what is stored,
+# the copies told by their goal, as no stored goal is the -5 of the originals). Same data, same
+# checks, read from the sampled rows' own fields.
+HER_BUFFERS = ["torchrl", "ours", "ours-store"]
 
 
 class ReachGoal:
@@ -266,8 +269,15 @@ def her_buffer(name: str, strategy: str, relabel: float, batch: int):
             strategy=strategy,
         )
     k = relabel / (1 - relabel)
+    store = name == "ours-store"
     return make_replay_buffer(
-        "h", 200, batch, her_strategy=strategy, her_k=k, goal_task=ReachGoal()
+        "h",
+        200,
+        batch,
+        her_strategy=strategy,
+        her_k=round(k) if store else k,
+        her_mode="store" if store else "sample",
+        goal_task=ReachGoal(),
     )
 
 
@@ -276,6 +286,8 @@ def relabelled(name: str, batch: TensorDict, relabel: float) -> torch.Tensor:
         mask = torch.zeros(batch.numel(), dtype=torch.bool)
         mask[: int(batch.numel() * relabel)] = True
         return mask
+    if name == "ours-store":
+        return batch["desired_goal"][:, 0] != -5.0
     return batch["her_relabelled"].reshape(-1)
 
 
@@ -329,7 +341,7 @@ def test_final_relabels_with_the_last_achieved_goal_of_the_episode(name):
         batch, index = _index(name, rb)
         m = relabelled(name, batch, 0.8)
         assert m.any()
-        expected = last[data["episode"][index[m]]]
+        expected = last[batch["episode"][m]]
         torch.testing.assert_close(batch["desired_goal"][m][:, 0], expected)
 
 
@@ -346,8 +358,10 @@ def test_future_never_takes_a_goal_from_the_past(name):
         batch, index = _index(name, rb)
         m = relabelled(name, batch, 0.8)
         goal_step = batch["desired_goal"][m][:, 0].long()
-        assert (goal_step >= index[m]).all()
-        assert (goal_step <= ends[data["episode"][index[m]]]).all()
+        step = batch["achieved_goal"][m][:, 0].long()  # the step's own position (tag="step")
+        assert m.any()
+        assert (goal_step >= step).all()
+        assert (goal_step <= ends[batch["episode"][m]]).all()
 
 
 @pytest.mark.parametrize("name", HER_BUFFERS)
@@ -362,9 +376,7 @@ def test_episode_takes_a_goal_from_the_same_episode(name):
         batch, index = _index(name, rb)
         m = relabelled(name, batch, 0.8)
         assert m.any()
-        torch.testing.assert_close(
-            batch["desired_goal"][m][:, 0], data["episode"][index[m]].float()
-        )
+        torch.testing.assert_close(batch["desired_goal"][m][:, 0], batch["episode"][m].float())
 
 
 @pytest.mark.parametrize("name", HER_BUFFERS)

@@ -51,6 +51,7 @@ def make_replay_buffer(
     n_envs: int = 1,
     storage: str = "tensor",
     device: str = "cpu",
+    generator: torch.Generator | None = None,
     sampler: Sampler | None = None,
     transforms: Sequence[Transform] = (),
 ) -> TensorDictReplayBuffer:
@@ -65,6 +66,8 @@ def make_replay_buffer(
     ``prioritization``: PER's ``proportional`` (TorchRL's sum tree) or ``rank`` variant.
     ``weight_norm``: PER's importance weights normalised by their largest in the sampled ``batch``
     (Dopamine) or in the whole ``buffer`` (TorchRL); see ``samplers.normalise_weights``.
+    ``generator``: TorchRL's, the buffer's own RNG for every draw (indices, PER's, HER's goals);
+    torch's global RNG without one.
     ``sampler``: a TorchRL ``Sampler`` in place of the strategy's base sampler (uniform); CER
     still wraps it, and ``update_priority`` reaches it. Refused with a ``p`` strategy, whose base
     sampler is PER's. ``transforms``: TorchRL ``Transform``s applied in order to every sampled
@@ -95,6 +98,7 @@ def make_replay_buffer(
         "sampler": sampler,
         "batch_size": batch_size,
         "priority_key": "td_error",
+        "generator": generator,
     }
     if "h" not in letters:
         rb = ReplayBuffer(**kwargs)

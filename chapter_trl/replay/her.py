@@ -106,9 +106,10 @@ def goal_steps(strategy: str, t, first, last, u):
     return low + np.minimum((u * span).astype(np.int64), span - 1)
 
 
-def _uniform(n: int) -> np.ndarray:
-    """Uniform draws from torch's global RNG, so a seeded run is reproducible end to end."""
-    return torch.rand(n, dtype=torch.float64).numpy()
+def _uniform(n: int, generator: torch.Generator | None) -> np.ndarray:
+    """Uniform draws from the buffer's generator (TorchRL's ``generator=``), torch's global RNG
+    without one, so a seeded run is reproducible end to end."""
+    return torch.rand(n, dtype=torch.float64, generator=generator).numpy()
 
 
 class _Hindsight(ReplayBuffer):
@@ -132,6 +133,10 @@ class _Hindsight(ReplayBuffer):
 
     def add(self, data: TensorDictBase) -> int:
         return self.extend(data.unsqueeze(0))[0]
+
+    @property
+    def _generator(self) -> torch.Generator | None:  # TorchRL sets _rng when it first writes
+        return getattr(self, "_rng", None)
 
     def _check_keys(self, td: TensorDictBase) -> None:
         """On the first write: every key HER reads or rewrites is there, else an error naming
@@ -267,7 +272,9 @@ class HindsightReplayBuffer(_Hindsight):
         # index arithmetic in numpy: at batch 256 a torch op's dispatch costs more than the work
         slots = torch.as_tensor(info["index"]).reshape(-1).numpy()
         last = self._last[slots]
-        u = _uniform(2 * slots.size)  # one draw for "relabel?", one for "which goal"
+        u = _uniform(
+            2 * slots.size, self._generator
+        )  # one draw for "relabel?", one for "which goal"
         mask = (u[: slots.size] < self.relabel_fraction) & (last >= 0)
         if data.is_locked:
             data.unlock_()
@@ -406,11 +413,13 @@ class HindsightStoreReplayBuffer(_Hindsight):
         length = episode.numel()
         t = np.repeat(np.arange(length), self.k)
         if self.strategy == "random" and len(self._storage):
-            stored = (_uniform(t.size) * len(self._storage)).astype(np.int64)
+            stored = (_uniform(t.size, self._generator) * len(self._storage)).astype(np.int64)
             goals = self._storage._storage.get(NEXT_ACHIEVED)[torch.from_numpy(stored)]
         else:
             strategy = "episode" if self.strategy == "random" else self.strategy
-            steps = goal_steps(strategy, t, 0 * t, np.full_like(t, length - 1), _uniform(t.size))
+            steps = goal_steps(
+                strategy, t, 0 * t, np.full_like(t, length - 1), _uniform(t.size, self._generator)
+            )
             goals = episode.get(NEXT_ACHIEVED)[torch.from_numpy(steps)]
         copies = episode[torch.from_numpy(t)].clone()
         relabel(copies, goals, self.goal_task)

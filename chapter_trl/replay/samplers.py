@@ -210,6 +210,11 @@ class CombinedSampler(Sampler):
     def ran_out(self) -> bool:  # a without-replacement base ends ``for batch in rb``
         return getattr(self.base, "ran_out", False)
 
+    @ran_out.setter
+    def ran_out(self, value: bool) -> None:  # TorchRL's buffer resets it to start a new pass
+        if hasattr(self.base, "ran_out"):
+            self.base.ran_out = value
+
     def extend(self, index: torch.Tensor) -> None:
         self.base.extend(index)
         index = torch.as_tensor(index).reshape(-1)
@@ -294,8 +299,9 @@ class RankPrioritizedSampler(Sampler):
     Importance weights w_i = (n P(i))^-beta, beta following a ``BetaSchedule``, normalised by
     ``weight_norm`` (``normalise_weights``): by the largest in the buffer (that of rank n),
     w_i = (rank_i / n)^(alpha beta); or by the largest in the sampled batch. Forced indices
-    (``sample_with``, CER's newest) get the weight of their current rank. Draws use torch's global
-    RNG, so a seeded run repeats.
+    (``sample_with``, CER's newest) get the weight of their current rank. Draws use the buffer's
+    generator (``ReplayBuffer(generator=...)``), torch's global RNG without one, so a seeded run
+    repeats.
     """
 
     def __init__(
@@ -372,7 +378,8 @@ class RankPrioritizedSampler(Sampler):
         n = self._n
         if n == 0:
             raise RuntimeError(_EMPTY_STORAGE_ERROR)
-        u = torch.rand(max(n_draw, 0), dtype=torch.float64).numpy() * self._cum[n - 1]
+        u = torch.rand(max(n_draw, 0), dtype=torch.float64, generator=self._rng).numpy()
+        u *= self._cum[n - 1]
         ranks = np.minimum(np.searchsorted(self._cum[:n], u, side="right"), n - 1)  # 0-based
         index = torch.from_numpy(self._entries[n - 1 - ranks])
         if forced.numel():
