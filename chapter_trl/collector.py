@@ -29,9 +29,28 @@ from gymnasium.utils import EzPickle
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
+from chapter_trl.config import require
+
 # what a batch carries for acting and logging but learning never reads (each stored key costs
 # every sample a gather)
 NOT_STORED = ("is_init", ("next", "episode_reward"), ("next", "step_count"))
+
+
+def check_sizes(frames_per_batch: int, n_envs: int) -> None:
+    """A batch is ``frames_per_batch // n_envs`` steps of every env: it must divide evenly."""
+    require(isinstance(n_envs, int) and n_envs >= 1, "collector.n_envs", n_envs, ">= 1")
+    require(
+        frames_per_batch > 0,
+        "collector.frames_per_batch",
+        frames_per_batch,
+        "a positive integer",
+    )
+    require(
+        frames_per_batch % n_envs == 0,
+        "collector.frames_per_batch",
+        frames_per_batch,
+        f"a multiple of collector.n_envs={n_envs}",
+    )
 
 
 class EnvCollector:
@@ -56,11 +75,7 @@ class EnvCollector:
         seed: int = 0,
         device: str = "cpu",
     ):
-        if n_envs < 1 or frames_per_batch % n_envs:
-            raise ValueError(
-                f"collector.frames_per_batch={frames_per_batch!r} is not allowed; it must be a "
-                f"positive multiple of collector.n_envs={n_envs}"
-            )
+        check_sizes(frames_per_batch, n_envs)
         self.envs = [make_env() for _ in range(n_envs)]
         self.policy, self.random_action, self.device = policy, random_action, torch.device(device)
         self.n_envs, self.steps = n_envs, frames_per_batch // n_envs

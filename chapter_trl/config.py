@@ -2,21 +2,16 @@
 
 from __future__ import annotations
 
+import re
+from enum import StrEnum
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.envs.tasks import get_task
-from chapter_trl.runlog import WANDB_MODES
 from chapter_trl.schema import register
 
-register()  # the recipes' defaults lists name the schemas
-
 CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # shipped in the wheel, beside the code
-
-
-MATMUL_PRECISIONS = ("auto", "float32", "bfloat16", "openblas")
-LOSS_FUNCTIONS = ("l1", "l2", "smooth_l1")  # TorchRL's distance_loss
 
 
 class ConfigError(ValueError):
@@ -33,6 +28,7 @@ def load_config(name: str, overrides: list[str] = ()) -> DictConfig:
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import ConfigCompositionException
 
+    register()  # the recipes' defaults lists name the schemas
     try:
         if GlobalHydra.instance().is_initialized():
             # inside a hydra app (a study job): compose from its config path, chapter_trl/conf
@@ -42,8 +38,19 @@ def load_config(name: str, overrides: list[str] = ()) -> DictConfig:
             cfg = compose(config_name=name, overrides=list(overrides))
             return _recompose_with_tuned(name, cfg, overrides)
     except ConfigCompositionException as err:  # a wrong type: the schema's message names it
-        cause = f"\n{err.__cause__}" if err.__cause__ else ""
-        raise ConfigError(f"{err}{cause}") from err
+        raise ConfigError(_composition_error(err)) from err
+
+
+def _composition_error(err) -> str:
+    """hydra's message for a value the schema refused: a choice (a ``StrEnum`` key) in our words,
+    ``key='value' is not allowed; key must be one of ...``; a wrong type as OmegaConf says it."""
+    cause = err.__cause__
+    inner = getattr(cause, "__cause__", None) or cause
+    choices = re.search(r"expected one of \[(.*)\]", str(getattr(inner, "msg", "")))
+    key, value = getattr(inner, "full_key", None), getattr(inner, "value", None)
+    if choices and key:
+        return f"{key}={value!r} is not allowed; {key} must be one of {choices.group(1)}"
+    return f"{err}\n{cause}" if cause else str(err)
 
 
 def with_tuned(name: str, cfg: DictConfig) -> DictConfig:
@@ -143,7 +150,8 @@ def override_value(value) -> str:
 def require(ok: bool, key: str, value, allowed: str) -> None:
     """Raise ConfigError naming ``key``, its ``value`` and what is ``allowed`` unless ``ok``."""
     if not ok:
-        raise ConfigError(f"{key}={value!r} is not allowed; {key} must be {allowed}")
+        shown = str(value) if isinstance(value, StrEnum) else value  # a choice, as written
+        raise ConfigError(f"{key}={shown!r} is not allowed; {key} must be {allowed}")
 
 
 def validate(cfg: DictConfig, action: str, make_agent=None) -> None:
@@ -185,20 +193,10 @@ def _check_run(cfg: DictConfig, task, action: str) -> None:
         f"a task with {action} actions for this recipe (it has {task.action} actions)",
     )
     require(cfg.total_frames > 0, "total_frames", cfg.total_frames, "a positive integer")
-    require(
-        cfg.collector.frames_per_batch > 0,
-        "collector.frames_per_batch",
-        cfg.collector.frames_per_batch,
-        "a positive integer",
-    )
+    from chapter_trl.collector import check_sizes
+
     n_envs = cfg.collector.n_envs
-    require(isinstance(n_envs, int) and n_envs >= 1, "collector.n_envs", n_envs, ">= 1")
-    require(
-        cfg.collector.frames_per_batch % n_envs == 0,
-        "collector.frames_per_batch",
-        cfg.collector.frames_per_batch,
-        f"a multiple of collector.n_envs={n_envs}",
-    )
+    check_sizes(cfg.collector.frames_per_batch, n_envs)
     require(
         0 <= cfg.collector.init_random_frames < cfg.total_frames,
         "collector.init_random_frames",
@@ -223,12 +221,6 @@ def _check_learning(cfg: DictConfig) -> None:
     """Optimiser, loss, network and replay buffer."""
     require(cfg.optim.utd > 0, "optim.utd", cfg.optim.utd, "> 0 (updates per collected frame)")
     require(0 < cfg.loss.gamma <= 1, "loss.gamma", cfg.loss.gamma, "in (0, 1]")
-    require(
-        cfg.loss.loss_function in LOSS_FUNCTIONS,
-        "loss.loss_function",
-        cfg.loss.loss_function,
-        f"one of {', '.join(LOSS_FUNCTIONS)}",
-    )
     max_norm = cfg.optim.get("max_grad_norm")
     require(max_norm is None or max_norm > 0, "optim.max_grad_norm", max_norm, "null or > 0")
     hidden = list(cfg.network.hidden)
@@ -236,23 +228,10 @@ def _check_learning(cfg: DictConfig) -> None:
     _check_replay(cfg)
     precision = cfg.loss.matmul_precision
     require(
-        precision in MATMUL_PRECISIONS,
-        "loss.matmul_precision",
-        precision,
-        f"one of {', '.join(MATMUL_PRECISIONS)}",
-    )
-    require(
         precision in ("float32", "auto") or cfg.loss.lean,
         "loss.matmul_precision",
         precision,
         "float32 or auto with loss.lean=false (TorchRL's own losses run in torch's float32)",
-    )
-    require(cfg.replay.capacity > 0, "replay.capacity", cfg.replay.capacity, "a positive integer")
-    require(
-        0 < cfg.replay.batch_size <= cfg.replay.capacity,
-        "replay.batch_size",
-        cfg.replay.batch_size,
-        f"in [1, replay.capacity={cfg.replay.capacity}]",
     )
 
 
@@ -284,12 +263,6 @@ def _check_eval_and_logging(cfg: DictConfig) -> None:
         "checkpoint.every_frames",
         cfg.checkpoint.every_frames,
         ">= 0 (0: only at the end)",
-    )
-    require(
-        cfg.logger.wandb.mode in WANDB_MODES,
-        "logger.wandb.mode",
-        cfg.logger.wandb.mode,
-        f"one of {', '.join(WANDB_MODES)}",
     )
 
 

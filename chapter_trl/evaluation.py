@@ -13,6 +13,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from chapter_trl.envs import make_gym_env
 from chapter_trl.envs.tasks import Task
 
+# eval.every_frames defaults to null (evaluate by episodes): its type (chapter_trl/schema.py)
+CONFIG_TYPES = {"eval.every_frames": int | None}
+
 
 @dataclass
 class EvalResult:

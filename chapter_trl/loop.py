@@ -24,7 +24,7 @@ from chapter_trl.checkpoint import read_checkpoint, remove_checkpoints, write_ch
 from chapter_trl.collector import NOT_STORED, EnvCollector
 from chapter_trl.config import build_component, to_yaml, validate
 from chapter_trl.envs import make_env, make_gym_env
-from chapter_trl.envs.tasks import GOAL_TASK_EXAMPLES, get_task
+from chapter_trl.envs.tasks import get_task
 from chapter_trl.evaluation import Convergence, EvalSchedule, Evaluator
 from chapter_trl.machine import cpu_info, set_threads
 from chapter_trl.replay import (
@@ -33,7 +33,6 @@ from chapter_trl.replay import (
     end_episodes,
     load_buffer_state_dict,
     make_replay_buffer,
-    parse_strategy,
 )
 from chapter_trl.rundir import resolve_run_dir
 from chapter_trl.runlog import RunLogger, atomic_write_text
@@ -45,12 +44,8 @@ def expected_updates(cfg: DictConfig) -> int:
 
 
 def build_replay_buffer(cfg: DictConfig, task):
+    """The run's replay buffer (``make_replay_buffer`` checks its keys, HER's goal task too)."""
     r = cfg.replay
-    if "h" in parse_strategy(r.strategy) and not task.goal:
-        raise ValueError(
-            f"replay.strategy={r.strategy!r} uses HER, but task={task.name!r} has no goals; "
-            f"HER needs a goal task ({', '.join(GOAL_TASK_EXAMPLES)})"
-        )
     return make_replay_buffer(
         r.strategy,
         r.capacity,

@@ -12,6 +12,8 @@ from chapter_trl.checkpoint import has_checkpoint
 from chapter_trl.config import ConfigError, flatten, is_unset
 
 # keys that may differ between a run and its resumption
+# the run's keys whose yaml default (null) cannot say their type (chapter_trl/schema.py)
+CONFIG_TYPES = {"run_dir": str | None, "resume": str | None}
 RESUME_FREE_KEYS = ("resume", "run_dir", "logger.progress")
 
 
@@ -63,7 +65,7 @@ def _check_writable(path: Path) -> None:
 
 def _refuse_changed_config(cfg: DictConfig, path: Path) -> None:
     saved = flatten(OmegaConf.to_container(OmegaConf.load(path / "config.yaml"), resolve=True))
-    now = flatten(OmegaConf.to_container(cfg, resolve=True))
+    now = flatten(OmegaConf.to_container(cfg, resolve=True, enum_to_str=True))
     changed = [
         f"  {key}: {saved.get(key)!r} -> {now.get(key)!r}"
         for key in sorted(set(saved) | set(now))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 from collections import defaultdict
+from enum import StrEnum
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -12,7 +13,22 @@ from torchrl.record.loggers import CSVLogger
 
 from chapter_trl.plotting import pyplot
 
-WANDB_MODES = ("offline", "online", "disabled")
+
+class WandbMode(StrEnum):
+    """``logger.wandb.mode``: W&B's own modes (offline unless the user opts in)."""
+
+    offline = "offline"
+    online = "online"
+    disabled = "disabled"
+
+
+WANDB_MODES = tuple(WandbMode)
+# the logger's keys whose type the yaml default cannot say (chapter_trl/schema.py)
+CONFIG_TYPES = {
+    "logger.wandb.mode": WandbMode,
+    "logger.wandb.group": str | None,
+    "logger.wandb.tags": list[str],
+}
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -75,7 +91,7 @@ class RunLogger:
                 id=self.wandb_id,  # the same W&B run when resuming
                 group=group,
                 tags=list(tags),
-                config=OmegaConf.to_container(cfg, resolve=True),
+                config=OmegaConf.to_container(cfg, resolve=True, enum_to_str=True),
             )
             self.wandb_id = wandb.experiment.id
             self.loggers.append(wandb)

@@ -1,202 +1,103 @@
-"""The recipes' config schema: the type of every key, so that a wrong type fails when hydra
-composes the config, naming the key, the value and the type (``total_frames=abc``: "Value 'abc'
-of type 'str' could not be converted to Integer, full_key: total_frames").
+"""The recipes' config schema, derived from their yaml: the type of every key, so that a wrong type
+or an unknown choice fails when hydra composes the config, naming the key, the value and what is
+allowed (``total_frames=abc``: "Value 'abc' of type 'str' could not be converted to Integer,
+full_key: total_frames"; ``replay.weight_norm=max``: "Invalid value 'max', expected one of
+[batch, buffer]").
 
-Types only: every field is MISSING here and its value comes from the yaml files in
-``chapter_trl/conf`` (one place for defaults). Ranges and choices are checked by
-``chapter_trl.config.validate`` before training. The schemas are registered in hydra's
-ConfigStore as ``dqn_schema`` and ``ddpg_schema``, first in each recipe's defaults list.
+A key is defined once, on its line in ``chapter_trl/conf/*.yaml``: its default there gives its type
+(bool, int, float, str, a list of those, a nested section). Where a default cannot say it (null,
+an empty list, a float written as an integer) or the key is a choice (a ``StrEnum``), the package
+that reads the key declares it in its module's ``CONFIG_TYPES`` (``OWNERS`` lists those modules),
+beside the check of its range (``check_config``, ``config.validate``). Adding a key touches its
+yaml line and, only where the default does not say the type, its owner.
+
+The schemas are registered in hydra's ConfigStore as ``dqn_schema`` and ``ddpg_schema``, first in
+each recipe's defaults list, by ``register()`` (``load_config`` and the recipes call it).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import importlib
+from dataclasses import field, make_dataclass
+from pathlib import Path
 from typing import Any
 
-from omegaconf import MISSING
+from omegaconf import MISSING, OmegaConf
 
-# Optional[...] rather than X | None: OmegaConf reads these annotations at run time.
-
-
-@dataclass
-class Collector:
-    frames_per_batch: int = MISSING
-    init_random_frames: int = MISSING
-    n_envs: int = MISSING
-
-
-@dataclass
-class Replay:
-    strategy: str = MISSING
-    capacity: int = MISSING
-    batch_size: int = MISSING
-    storage: str = MISSING
-    alpha: float = MISSING
-    beta: float = MISSING
-    beta_final: float = MISSING
-    beta_steps: int | None = MISSING
-    eps: float = MISSING
-    prioritization: str = MISSING
-    weight_norm: str = MISSING
-    n_latest: int = MISSING
-    her_strategy: str = MISSING
-    her_k: int = MISSING
-    her_mode: str = MISSING
-    sampler: Any | None = MISSING  # a {_target_: ...} spec
-    transforms: list[Any] = MISSING
+CONF = Path(__file__).resolve().parent / "conf"
+RECIPES = {"dqn": "DQNConfig", "ddpg": "DDPGConfig"}  # recipe yaml -> schema class name
+# modules whose CONFIG_TYPES give the types the yaml defaults cannot
+OWNERS = (
+    "chapter_trl.rundir",
+    "chapter_trl.runlog",
+    "chapter_trl.evaluation",
+    "chapter_trl.replay",
+    "chapter_trl.algos.base",
+    "chapter_trl.algos.lean",
+    "chapter_trl.algos.ddpg",
+)
+NOT_CONFIG = ("defaults", "hydra")  # hydra's own sections of a recipe yaml
 
 
-@dataclass
-class Eval:
-    every_episodes: int = MISSING
-    every_frames: int | None = MISSING
-    episodes: int = MISSING
-    confirm_episodes: int = MISSING
+def declared_types() -> dict[str, Any]:
+    """Every owner's ``CONFIG_TYPES``, one dict: dotted key -> type."""
+    types: dict[str, Any] = {}
+    for name in OWNERS:
+        for key, kind in importlib.import_module(name).CONFIG_TYPES.items():
+            if key in types and types[key] != kind:
+                raise TypeError(f"{key} is declared twice, as {types[key]} and {kind} ({name})")
+            types[key] = kind
+    return types
 
 
-@dataclass
-class Wandb:
-    mode: str = MISSING
-    project: str = MISSING
-    group: str | None = MISSING
-    tags: list[str] = MISSING
+def recipe_defaults(recipe: str) -> dict:
+    """The defaults a recipe's yaml composes (``common.yaml`` under ``<recipe>.yaml``), as plain
+    values, without hydra's sections."""
+    merged = OmegaConf.merge(
+        OmegaConf.load(CONF / "common.yaml"), OmegaConf.load(CONF / f"{recipe}.yaml")
+    )
+    tree = OmegaConf.to_container(merged)
+    return {k: v for k, v in tree.items() if k not in NOT_CONFIG}
 
 
-@dataclass
-class Logger:
-    every_updates: int = MISSING
-    progress: bool = MISSING
-    wandb: Wandb = field(default_factory=Wandb)
+def _type(key: str, value, types: dict[str, Any]):
+    if key in types:
+        return types[key]
+    if isinstance(value, bool | int | float | str):
+        return type(value)
+    if isinstance(value, list) and value and len({type(v) for v in value}) == 1:
+        return list[_type(key, value[0], types)]
+    raise TypeError(
+        f"{key}: its yaml default {value!r} does not say its type; declare it in the "
+        f"CONFIG_TYPES of the module that reads it (one of {', '.join(OWNERS)})"
+    )
 
 
-@dataclass
-class Checkpoint:
-    every_frames: int = MISSING
-    keep_final: bool = MISSING
+def schema(name: str, tree: dict, types: dict[str, Any], prefix: str = "") -> type:
+    """A dataclass for the section ``tree`` (every field MISSING: the yaml gives the values)."""
+    fields = []
+    for key, value in tree.items():
+        full = f"{prefix}{key}"
+        if isinstance(value, dict) and full not in types:
+            section = schema(f"{name}_{key}", value, types, f"{full}.")
+            fields.append((key, section, field(default_factory=section)))
+        else:
+            fields.append((key, _type(full, value, types), field(default=MISSING)))
+    return make_dataclass(name, fields)
 
 
-@dataclass
-class Common:
-    task: str = MISSING
-    total_frames: int = MISSING
-    seed: int = MISSING
-    device: str = MISSING
-    num_threads: int = MISSING
-    run_dir: str | None = MISSING
-    resume: str | None = MISSING
-    stop_on_convergence: bool = MISSING
-    tuned: str = MISSING
-    collector: Collector = field(default_factory=Collector)
-    replay: Replay = field(default_factory=Replay)
-    eval: Eval = field(default_factory=Eval)
-    logger: Logger = field(default_factory=Logger)
-    checkpoint: Checkpoint = field(default_factory=Checkpoint)
-
-
-# --- DQN --------------------------------------------------------------------------------------
-@dataclass
-class DQNNetwork:
-    hidden: list[int] = MISSING
-
-
-@dataclass
-class DQNOptim:
-    lr: float = MISSING
-    max_grad_norm: float | None = MISSING
-    utd: float = MISSING
-
-
-@dataclass
-class DQNLoss:
-    lean: bool = MISSING
-    matmul_precision: str = MISSING
-    gamma: float = MISSING
-    double_dqn: bool = MISSING
-    loss_function: str = MISSING
-
-
-@dataclass
-class DQNTarget:
-    type: str = MISSING
-    hard_every: int = MISSING
-    tau: float = MISSING
-
-
-@dataclass
-class EpsilonGreedy:
-    eps_init: float = MISSING
-    eps_end: float = MISSING
-    annealing_frames: int = MISSING
-
-
-@dataclass
-class DQNConfig(Common):
-    network: DQNNetwork = field(default_factory=DQNNetwork)
-    optim: DQNOptim = field(default_factory=DQNOptim)
-    loss: DQNLoss = field(default_factory=DQNLoss)
-    target: DQNTarget = field(default_factory=DQNTarget)
-    exploration: EpsilonGreedy = field(default_factory=EpsilonGreedy)
-
-
-# --- DDPG / TD3 -------------------------------------------------------------------------------
-@dataclass
-class DDPGNetwork:
-    hidden: list[int] = MISSING
-    normalize_inputs: bool = MISSING
-
-
-@dataclass
-class DDPGOptim:
-    lr_actor: float = MISSING
-    lr_critic: float = MISSING
-    max_grad_norm: float | None = MISSING
-    utd: float = MISSING
-
-
-@dataclass
-class DDPGLoss:
-    lean: bool = MISSING
-    matmul_precision: str = MISSING
-    gamma: float = MISSING
-    loss_function: str = MISSING
-
-
-@dataclass
-class SoftTarget:
-    type: str = MISSING
-    tau: float = MISSING
-
-
-@dataclass
-class TD3:
-    policy_noise: float = MISSING
-    noise_clip: float = MISSING
-    policy_delay: int = MISSING
-
-
-@dataclass
-class ActionNoise:
-    noise: str = MISSING
-    sigma_init: float = MISSING
-    sigma_end: float = MISSING
-    annealing_frames: int = MISSING
-
-
-@dataclass
-class DDPGConfig(Common):
-    algo: str = MISSING
-    network: DDPGNetwork = field(default_factory=DDPGNetwork)
-    optim: DDPGOptim = field(default_factory=DDPGOptim)
-    loss: DDPGLoss = field(default_factory=DDPGLoss)
-    target: SoftTarget = field(default_factory=SoftTarget)
-    td3: TD3 = field(default_factory=TD3)
-    exploration: ActionNoise = field(default_factory=ActionNoise)
+_registered = False
 
 
 def register() -> None:
     """Put the schemas in hydra's ConfigStore (idempotent), for the recipes' defaults lists."""
+    global _registered
+    if _registered:
+        return
     from hydra.core.config_store import ConfigStore
 
+    types = declared_types()
     store = ConfigStore.instance()
-    store.store(name="dqn_schema", node=DQNConfig)
-    store.store(name="ddpg_schema", node=DDPGConfig)
+    for recipe, cls in RECIPES.items():
+        store.store(name=f"{recipe}_schema", node=schema(cls, recipe_defaults(recipe), types))
+    _registered = True

@@ -94,7 +94,7 @@ def config_hash(cfg: DictConfig) -> str:
     values (null, []): a key added later with such a default leaves every earlier run's name, and
     so its place in a study, as it was. A key added with any other default renames every run,
     unless ``config.NEUTRAL_DEFAULTS`` lists it with that default. Numbers are hashed as floats."""
-    flat = flatten(OmegaConf.to_container(cfg, resolve=True))
+    flat = flatten(OmegaConf.to_container(cfg, resolve=True, enum_to_str=True))
     kept = {
         k: v for k, v in flat.items() if not is_unset(k, v, flat) and not k.startswith(HASH_FREE)
     }

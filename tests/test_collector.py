@@ -148,9 +148,12 @@ def test_unpicklable_envs_restart_their_episode_on_restore():
     assert c.is_init[0] and c.ep_length[0] == 0
 
 
-@pytest.mark.parametrize("n_envs,frames_per_batch", [(0, 16), (3, 16)])
-def test_frames_per_batch_must_divide_among_envs(n_envs, frames_per_batch):
-    with pytest.raises(ValueError, match="collector.frames_per_batch=16.*collector.n_envs"):
+@pytest.mark.parametrize(
+    "n_envs,frames_per_batch,named",
+    [(0, 16, "collector.n_envs=0.*>= 1"), (3, 16, "collector.frames_per_batch=16.*n_envs=3")],
+)
+def test_frames_per_batch_must_divide_among_envs(n_envs, frames_per_batch, named):
+    with pytest.raises(ValueError, match=named):
         collector(n_envs=n_envs, frames_per_batch=frames_per_batch)
 
 

@@ -12,16 +12,9 @@ BAD = [
     ("replay.batch_size=512 replay.capacity=100", "replay.batch_size=512", "replay.capacity=100"),
     ("exploration.eps_init=1.5", "exploration.eps_init=1.5", "[0, 1]"),
     ("exploration.eps_end=-0.1", "exploration.eps_end=-0.1", "[0, 1]"),
-    ("logger.wandb.mode=sometimes", "logger.wandb.mode='sometimes'", "offline, online, disabled"),
     ("task=Pendulum-v1", "task='Pendulum-v1'", "discrete"),
     ("replay.strategy=xyz", "replay.strategy='xyz'", "chp"),
-    ("target.type=lazy", "target.type='lazy'", "'hard' or 'soft'"),
     ("loss.gamma=1.5", "loss.gamma=1.5", "(0, 1]"),
-    (
-        "loss.matmul_precision=half",
-        "loss.matmul_precision='half'",
-        "auto, float32, bfloat16, openblas",
-    ),
     (
         "loss.matmul_precision=openblas loss.lean=false",
         "loss.matmul_precision='openblas'",
@@ -44,7 +37,7 @@ def test_bad_config_fails_before_training(dqn_cfg, tmp_path, overrides, named, a
 TABLE = [
     ("dqn", "task=NoSuchTask-v9", "task='NoSuchTask-v9'", "allowed"),
     ("dqn", "replay.strategy=cxh", "replay.strategy='cxh'", "allowed"),
-    ("dqn", "replay.strategy=h", "replay.strategy='h'", "HER needs a goal task"),
+    ("dqn", "replay.strategy=h", "replay.strategy='h'", "uses HER, which needs a goal task"),
     ("dqn", "replay.strategy=p replay.alpha=-0.5", "replay.alpha=-0.5", ">= 0"),
     ("dqn", "replay.strategy=p replay.beta=1.2", "replay.beta=1.2", "[0, 1]"),
     ("ddpg", "target.tau=0", "target.tau=0", "(0, 1]"),
@@ -52,8 +45,6 @@ TABLE = [
     ("dqn", "replay.batch_size=200 replay.capacity=100", "replay.batch_size=200", "[1, "),
     ("dqn", "replay.strategy=c replay.n_latest=64", "replay.n_latest=64", "batch_size=64"),
     ("dqn", "total_frames=0", "total_frames=0", "positive"),
-    ("ddpg", "algo=ppo", "algo='ppo'", "ddpg, td3"),
-    ("dqn", "logger.wandb.mode=loud", "logger.wandb.mode='loud'", "offline, online, disabled"),
     ("ddpg", "task=CartPole-v1", "task='CartPole-v1'", "continuous actions"),
     ("dqn", "task=Pendulum-v1", "task='Pendulum-v1'", "discrete actions"),
     ("dqn", "resume=/no/such/run", "resume='/no/such/run'", "no such run folder"),
@@ -99,7 +90,6 @@ TABLE = [
         "multiple of collector.n_envs=2",
     ),
     ("dqn", "seed=4294967296", "seed=4294967296", "unsigned 32-bit"),
-    ("dqn", "loss.loss_function=bogus", "loss.loss_function='bogus'", "l1, l2, smooth_l1"),
     ("ddpg", "target.type=hard", "target.type='hard'", "'soft' for this recipe"),
     (
         "dqn",
@@ -133,6 +123,35 @@ def test_a_wrong_type_fails_at_composition(recipe, override, key, value, type_, 
         (dqn_cfg if recipe == "dqn" else ddpg_cfg)(override)
     message = str(err.value)
     assert key in message and value in message and type_ in message, message
+
+
+# A choice key (a StrEnum in its owner's CONFIG_TYPES) refuses anything else when the config is
+# composed, in the same words as the checks: key, value, the choices.
+CHOICES = [
+    ("dqn", "logger.wandb.mode=sometimes", "offline, online, disabled"),
+    ("dqn", "target.type=lazy", "hard, soft"),
+    ("dqn", "loss.matmul_precision=half", "auto, float32, bfloat16, openblas"),
+    ("dqn", "loss.loss_function=bogus", "l1, l2, smooth_l1"),
+    ("ddpg", "algo=ppo", "ddpg, td3"),
+    ("ddpg", "exploration.noise=pink", "gaussian, ou"),
+    ("dqn", "replay.weight_norm=max", "batch, buffer"),
+    ("dqn", "replay.prioritization=sorted", "proportional, rank"),
+    ("dqn", "replay.her_strategy=next", "future, final, episode, random"),
+    ("dqn", "replay.her_mode=later", "sample, store"),
+    ("ddpg", "replay.storage=disk", "tensor, memmap"),
+]
+
+
+@pytest.mark.parametrize("recipe,override,allowed", CHOICES, ids=[c[1] for c in CHOICES])
+def test_a_choice_outside_its_choices_fails_at_composition(
+    recipe, override, allowed, dqn_cfg, ddpg_cfg
+):
+    from chapter_trl.config import ConfigError
+
+    key, value = override.split("=")
+    with pytest.raises(ConfigError) as err:
+        (dqn_cfg if recipe == "dqn" else ddpg_cfg)(override)
+    assert str(err.value) == f"{key}={value!r} is not allowed; {key} must be one of {allowed}"
 
 
 @pytest.mark.parametrize("recipe,overrides,named,allowed", TABLE, ids=[t[1] for t in TABLE])
@@ -214,3 +233,16 @@ def test_an_algorithm_checks_its_own_keys_beside_its_make_agent():
     with pytest.raises(ConfigError, match=r"exploration.eps_init=1.5"):
         validate(cfg, "discrete", dqn.make_agent)
     algorithm_checks(lambda cfg, env: None)(cfg)  # a module without check_config: no check
+
+
+def test_a_wrapped_make_agent_still_checks_the_algorithms_keys(dqn_cfg, tmp_path):
+    """A user's own make_agent around ours (a lambda here) hides the module validate looks in;
+    the algorithm's make_agent checks its keys itself, before the run folder is made."""
+    from chapter_trl.algos import dqn
+
+    def mine(cfg, env):
+        return dqn.make_agent(cfg, env)
+
+    with pytest.raises(ValueError, match=r"exploration.eps_init=1.5"):
+        train(dqn_cfg("exploration.eps_init=1.5"), mine, action="discrete")
+    assert not (tmp_path / "run").exists()

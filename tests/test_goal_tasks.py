@@ -94,7 +94,10 @@ def test_goal_tasks_give_the_original_reward_at_the_eval_goal(name, original, kw
 
 
 def test_her_on_a_task_without_goals_is_refused(dqn_cfg, tmp_path):
-    with pytest.raises(ValueError, match="replay.strategy='h'.*task='CartPole-v1' has no goals"):
+    with pytest.raises(
+        ValueError,
+        match="replay.strategy='h' uses HER, which needs a goal task.*got None.*one of MountainCar",
+    ):
         train(dqn_cfg("replay.strategy=h"), make_agent, action="discrete")
     assert not (tmp_path / "run").exists()
 

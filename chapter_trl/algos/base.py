@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import torch
 from tensordict import TensorDictBase
@@ -11,6 +12,30 @@ from torchrl.modules import MLP
 from torchrl.objectives import LossModule
 
 from chapter_trl.config import require
+
+
+class LossFunction(StrEnum):
+    """``loss.loss_function``: TorchRL's ``distance_loss`` kinds."""
+
+    l1 = "l1"
+    l2 = "l2"
+    smooth_l1 = "smooth_l1"
+
+
+class TargetType(StrEnum):
+    """``target.type``: a copy every ``hard_every`` updates, or Polyak averaging by ``tau``."""
+
+    hard = "hard"
+    soft = "soft"
+
+
+# keys every algorithm reads whose type the yaml default cannot say (chapter_trl/schema.py); a
+# max_grad_norm written as an integer (DQN's 10) is a float
+CONFIG_TYPES = {
+    "optim.max_grad_norm": float | None,
+    "loss.loss_function": LossFunction,
+    "target.type": TargetType,
+}
 
 
 def policy_in_keys(env) -> list[str]:
@@ -267,7 +292,6 @@ class Agent:
 def check_target(cfg, hard: bool) -> None:
     """``target.type``: ``soft`` (``tau``) or, where the recipe has it (``hard``), ``hard`` (a copy
     every ``hard_every`` updates)."""
-    require(cfg.target.type in ("hard", "soft"), "target.type", cfg.target.type, "'hard' or 'soft'")
     if cfg.target.type == "soft":
         require(0 < cfg.target.tau <= 1, "target.tau", cfg.target.tau, "in (0, 1]")
     else:

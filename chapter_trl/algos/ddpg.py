@@ -3,6 +3,8 @@ Gaussian or Ornstein-Uhlenbeck exploration noise."""
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.envs import EnvBase
@@ -26,8 +28,20 @@ from chapter_trl.algos.base import (
 from chapter_trl.algos.lean import ForeachSoftUpdate, LeanDDPGLoss, LeanTD3Loss, lean_kwargs
 from chapter_trl.config import require
 
-ALGOS = ("ddpg", "td3")
-NOISES = ("gaussian", "ou")
+
+class Algo(StrEnum):
+    ddpg = "ddpg"
+    td3 = "td3"  # twin critics, target smoothing, delayed policy updates (Fujimoto et al. 2018)
+
+
+class Noise(StrEnum):
+    """The exploring policy's action noise."""
+
+    gaussian = "gaussian"
+    ou = "ou"  # Ornstein-Uhlenbeck
+
+
+CONFIG_TYPES = {"algo": Algo, "exploration.noise": Noise}  # choices (chapter_trl/schema.py)
 
 
 def make_norms(cfg, env: EnvBase) -> dict[str, RunningNorm]:
@@ -116,9 +130,7 @@ def check_config(cfg) -> None:
     for key in ("lr_actor", "lr_critic"):
         require(cfg.optim[key] > 0, f"optim.{key}", cfg.optim[key], "> 0")
     check_target(cfg, hard=False)
-    require(cfg.algo in ALGOS, "algo", cfg.algo, f"one of {', '.join(ALGOS)}")
     x = cfg.exploration
-    require(x.noise in NOISES, "exploration.noise", x.noise, f"one of {', '.join(NOISES)}")
     for key in ("sigma_init", "sigma_end"):
         require(x[key] >= 0, f"exploration.{key}", x[key], ">= 0")
     if cfg.algo == "td3":
@@ -128,6 +140,9 @@ def check_config(cfg) -> None:
 
 
 def make_agent(cfg, env: EnvBase) -> Agent:
+    """DDPG's or TD3's agent. Checks their keys first: ``config.validate`` finds this module's
+    checks through ``make_agent.__module__``, which a user's wrapper around make_agent hides."""
+    check_config(cfg)
     norms = make_norms(cfg, env)
     actor = make_actor(cfg, env, norms)
     critic = make_critic(cfg, env, norms)

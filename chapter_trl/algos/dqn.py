@@ -116,6 +116,9 @@ def check_config(cfg) -> None:
 
 
 def make_agent(cfg, env: EnvBase) -> Agent:
+    """DQN's agent. Checks DQN's keys first: ``config.validate`` finds this module's checks through
+    ``make_agent.__module__``, which a user's wrapper around make_agent hides."""
+    check_config(cfg)
     actor = make_model(cfg, env)
     explore = EGreedyModule(
         env.action_spec,

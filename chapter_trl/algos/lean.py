@@ -20,6 +20,8 @@ checkpoint tests compare resumed and uninterrupted runs).
 
 from __future__ import annotations
 
+from enum import StrEnum
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
@@ -69,6 +71,16 @@ def module_layers(mlp: ConcatMLP) -> Layers:
 LOW_PRECISION_MIN_WEIGHTS = 256 * 256
 
 
+class MatmulPrecision(StrEnum):
+    """``loss.matmul_precision``: the lean losses' hidden-layer matmuls (``matmul_mode``)."""
+
+    auto = "auto"
+    float32 = "float32"
+    bfloat16 = "bfloat16"
+    openblas = "openblas"  # float32 in numpy's OpenBLAS (algos/openblas.py)
+
+
+CONFIG_TYPES = {"loss.matmul_precision": MatmulPrecision}  # a choice (chapter_trl/schema.py)
 # ``run_layers``'s ``low`` for float32 hidden layers through numpy's OpenBLAS (algos/openblas.py)
 OPENBLAS = "openblas"
 

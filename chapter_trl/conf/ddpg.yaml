@@ -1,6 +1,6 @@
 # DDPG / TD3 on the continuous tasks. Defaults follow rl-baselines3-zoo's Pendulum-v1 settings.
 defaults:
-  - ddpg_schema       # the type of every key (chapter_trl/schema.py): a wrong type fails here
+  - ddpg_schema       # every key's type, from its default here (chapter_trl/schema.py)
   - common
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none

@@ -1,6 +1,6 @@
 # DQN on the discrete tasks. Defaults are tuned on CartPole-v1 (cf. rl-baselines3-zoo).
 defaults:
-  - dqn_schema       # the type of every key (chapter_trl/schema.py): a wrong type fails here
+  - dqn_schema       # every key's type, from its default here (chapter_trl/schema.py)
   - common
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none

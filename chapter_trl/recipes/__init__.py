@@ -6,10 +6,12 @@ import os
 import shlex
 import sys
 
-# importing chapter_trl.config registers the config schemas, before hydra composes a recipe's
 from chapter_trl.config import with_tuned
 from chapter_trl.loop import train
 from chapter_trl.runlog import summary_line
+from chapter_trl.schema import register
+
+register()  # the config schemas, before hydra composes a recipe's config
 
 
 def run(name: str, cfg, make_agent, action: str) -> None:

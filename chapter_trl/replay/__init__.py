@@ -9,12 +9,16 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from collections.abc import Sequence
+from enum import StrEnum
+from typing import Any
 
 import torch
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers import Sampler
 from torchrl.envs.transforms import Transform
 
+from chapter_trl.config import ConfigError, require
+from chapter_trl.envs.tasks import GOAL_TASK_EXAMPLES
 from chapter_trl.replay.buffer import ReplayBuffer
 from chapter_trl.replay.samplers import (
     AnnealedPrioritizedSampler,
@@ -22,13 +26,54 @@ from chapter_trl.replay.samplers import (
     CombinedSampler,
     RankPrioritizedSampler,
     UniformSampler,
+    WeightNorm,
 )
 from chapter_trl.strategies import SEED_NAMES, STRATEGIES, parse_strategy  # noqa: F401 (the API)
 
-HER_STRATEGIES = ("future", "final", "episode", "random")
-HER_MODES = ("sample", "store")
-PRIORITIZATIONS = ("proportional", "rank")
-STORAGES = ("tensor", "memmap")
+
+class HerStrategy(StrEnum):
+    """Where HER's new goals come from (the HER paper's names)."""
+
+    future = "future"
+    final = "final"
+    episode = "episode"
+    random = "random"
+
+
+class HerMode(StrEnum):
+    """When HER relabels: when a batch is sampled, or by storing relabelled copies."""
+
+    sample = "sample"
+    store = "store"
+
+
+class Prioritization(StrEnum):
+    """PER's variant (Schaul et al. 2015, section 3.3)."""
+
+    proportional = "proportional"
+    rank = "rank"
+
+
+class Storage(StrEnum):
+    """TorchRL's storage: in memory or memory-mapped files."""
+
+    tensor = "tensor"
+    memmap = "memmap"
+
+
+HER_STRATEGIES, HER_MODES = tuple(HerStrategy), tuple(HerMode)
+PRIORITIZATIONS, STORAGES = tuple(Prioritization), tuple(Storage)
+# the replay keys whose type the yaml default cannot say (chapter_trl/schema.py)
+CONFIG_TYPES = {
+    "replay.storage": Storage,
+    "replay.prioritization": Prioritization,
+    "replay.weight_norm": WeightNorm,
+    "replay.her_strategy": HerStrategy,
+    "replay.her_mode": HerMode,
+    "replay.beta_steps": int | None,
+    "replay.sampler": Any | None,  # a {_target_: ...} spec
+    "replay.transforms": list[Any],
+}
 
 
 def make_replay_buffer(
@@ -59,7 +104,8 @@ def make_replay_buffer(
 
     ``rb.extend(td)`` writes; ``rb.sample()`` returns a batch with ``"index"`` (and
     ``"priority_weight"`` under PER); ``rb.update_priority(index, |td_error|)`` sets priorities for
-    every strategy with a P (a no-op otherwise). Every bad value raises ValueError naming it.
+    every strategy with a P (a no-op otherwise). Every bad value raises ``ConfigError`` (a
+    ValueError) naming it.
     With ``n_envs`` > 1, extend with time-major data ([T, n_envs] flattened); HER needs it to
     find episodes, and CER with ``n_latest=n_envs`` then forces the newest step of each env.
 
@@ -74,9 +120,7 @@ def make_replay_buffer(
     batch, after HER's relabelling.
     """
     letters = parse_strategy(strategy)
-    _check(capacity > 0, "replay.capacity", capacity, "a positive integer")
-    _check(0 < batch_size <= capacity, "replay.batch_size", batch_size, f"in [1, {capacity}]")
-    _check(storage in STORAGES, "replay.storage", storage, f"one of {', '.join(STORAGES)}")
+    _check_storage(capacity, batch_size, storage)
     _check_user_parts(strategy, letters, sampler, transforms)
     if "p" in letters:
         sampler = _per_sampler(
@@ -85,7 +129,7 @@ def make_replay_buffer(
     elif sampler is None:
         sampler = UniformSampler()
     if "c" in letters:
-        _check(
+        require(
             1 <= n_latest < batch_size,
             "replay.n_latest",
             n_latest,
@@ -109,16 +153,27 @@ def make_replay_buffer(
     return rb
 
 
+def _check_storage(capacity: int, batch_size: int, storage: str) -> None:
+    require(capacity > 0, "replay.capacity", capacity, "a positive integer")
+    require(
+        0 < batch_size <= capacity,
+        "replay.batch_size",
+        batch_size,
+        f"in [1, replay.capacity={capacity}]",
+    )
+    require(storage in STORAGES, "replay.storage", storage, f"one of {', '.join(STORAGES)}")
+
+
 def _check_user_parts(strategy: str, letters, sampler, transforms) -> None:
     """A user's sampler (a TorchRL ``Sampler``, and not beside PER's) and transforms."""
     if sampler is not None:
-        _check(
+        require(
             isinstance(sampler, Sampler),
             "replay.sampler",
             sampler,
             "a torchrl.data.replay_buffers.Sampler (or null)",
         )
-        _check(
+        require(
             "p" not in letters,
             "replay.sampler",
             sampler,
@@ -126,7 +181,7 @@ def _check_user_parts(strategy: str, letters, sampler, transforms) -> None:
             "sampler",
         )
     for i, transform in enumerate(transforms):
-        _check(
+        require(
             isinstance(transform, Transform),
             f"replay.transforms[{i}]",
             transform,
@@ -138,17 +193,17 @@ def _per_sampler(
     capacity, alpha, beta, beta_final, beta_steps, eps, prioritization, weight_norm
 ) -> Sampler:
     """PER's sampler, proportional or rank, its values checked."""
-    _check(alpha >= 0, "replay.alpha", alpha, ">= 0")
+    require(alpha >= 0, "replay.alpha", alpha, ">= 0")
     for key, value in (("replay.beta", beta), ("replay.beta_final", beta_final)):
-        _check(0 <= value <= 1, key, value, "in [0, 1]")
-    _check(eps > 0, "replay.eps", eps, "> 0")
-    _check(
+        require(0 <= value <= 1, key, value, "in [0, 1]")
+    require(eps > 0, "replay.eps", eps, "> 0")
+    require(
         beta_steps is None or beta_steps >= 1,
         "replay.beta_steps",
         beta_steps,
         "None (anneal over the run's updates) or >= 1",
     )
-    _check(
+    require(
         prioritization in PRIORITIZATIONS,
         "replay.prioritization",
         prioritization,
@@ -163,18 +218,19 @@ def _her_buffer(strategy, her_strategy, her_k, her_mode, goal_task, n_envs, kwar
     """HER's buffer (sample-time or store-mode relabelling), its values checked."""
     from chapter_trl.replay.her import HindsightReplayBuffer, HindsightStoreReplayBuffer
 
-    _check(
+    require(
         her_strategy in HER_STRATEGIES,
         "replay.her_strategy",
         her_strategy,
         f"one of {', '.join(HER_STRATEGIES)}",
     )
-    _check(math.isfinite(her_k) and her_k >= 0, "replay.her_k", her_k, "finite and >= 0")
-    _check(her_mode in HER_MODES, "replay.her_mode", her_mode, f"one of {', '.join(HER_MODES)}")
+    require(math.isfinite(her_k) and her_k >= 0, "replay.her_k", her_k, "finite and >= 0")
+    require(her_mode in HER_MODES, "replay.her_mode", her_mode, f"one of {', '.join(HER_MODES)}")
     if goal_task is None or not hasattr(goal_task, "compute_reward"):
-        raise ValueError(
-            f"replay.strategy={strategy!r} uses HER, which needs a goal task "
-            f"(goal_task with compute_reward/compute_terminated); got goal_task={goal_task!r}"
+        raise ConfigError(
+            f"replay.strategy={strategy!r} uses HER, which needs a goal task (its goal_task has "
+            f"compute_reward/compute_terminated; got {goal_task!r}): a task with goals, one of "
+            f"{', '.join(GOAL_TASK_EXAMPLES)}"
         )
     buffer_cls = HindsightReplayBuffer if her_mode == "sample" else HindsightStoreReplayBuffer
     return buffer_cls(goal_task=goal_task, strategy=her_strategy, k=her_k, n_envs=n_envs, **kwargs)
@@ -245,8 +301,3 @@ def _padded(value, rows: int, capacity: int):
         full[:rows] = value
         return full
     return value
-
-
-def _check(ok: bool, key: str, value, allowed: str) -> None:
-    if not ok:
-        raise ValueError(f"{key}={value!r} is not allowed; it must be {allowed}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,14 @@ class BetaSchedule:
         return self.start + min(1.0, n_samples / self.steps) * (self.final - self.start)
 
 
-WEIGHT_NORMS = ("batch", "buffer")
+class WeightNorm(StrEnum):
+    """What PER's importance weights are normalised by (``normalise_weights``)."""
+
+    batch = "batch"
+    buffer = "buffer"
+
+
+WEIGHT_NORMS = tuple(WeightNorm)
 _EMPTY_STORAGE_ERROR = "Cannot sample from an empty storage."  # TorchRL samplers' words
 
 
