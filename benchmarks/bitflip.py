@@ -93,7 +93,7 @@ def run(n: int, strategy: str, seed: int, frames: int, run_root: Path) -> dict:
             *RESUMABLE,
         ],
     )
-    s = train(cfg, make_agent, action="discrete")
+    s = train(cfg, make_agent)
     exit_if_stopped(s)
     success = s["confirm_mean"] if s["converged"] else (s["success_rate"] or 0.0)
     return {

@@ -117,7 +117,7 @@ def breakdown(name: str, frames: int, extra: list[str]) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cfg = load_config(run.recipe, [*chapter_trl_overrides(run, frames, 1, tmp), *extra])
         start = time.perf_counter()
-        summary = loop.train(cfg, make_agent, action=run.action)
+        summary = loop.train(cfg, make_agent)
         wall = time.perf_counter() - start
     n = summary["frames"]
     us = {p: timers.seconds[p] / n * 1e6 for p in PHASES if p in timers.seconds}

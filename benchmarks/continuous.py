@@ -74,7 +74,7 @@ def run(task: str, algo: str, strategy: str, seed: int, frames: int, root: Path)
             *RESUMABLE,
         ],
     )
-    s = train(cfg, make_agent, action="continuous")
+    s = train(cfg, make_agent)
     exit_if_stopped(s)
     return {
         "task": task,

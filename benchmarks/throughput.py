@@ -59,7 +59,6 @@ class Run:
     recipe: str
     task: str
     frames: int
-    action: str
     overrides: tuple[str, ...] = field(default=())
 
     def make_agent(self):
@@ -87,12 +86,11 @@ DQN_OVERRIDES = (
     "exploration.eps_end=0.04",
 )
 RUNS = {
-    "dqn": Run("dqn", "CartPole-v1", 20_000, "discrete", DQN_OVERRIDES),
+    "dqn": Run("dqn", "CartPole-v1", 20_000, DQN_OVERRIDES),
     "ddpg": Run(
         "ddpg",
         "Pendulum-v1",
         20_000,
-        "continuous",
         (
             "algo=ddpg",
             "network.hidden=[400,300]",
@@ -163,7 +161,7 @@ def measure_ours(run: Run, frames: int, n_envs: int, extra: list[str]) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         cfg = load_config(run.recipe, [*chapter_trl_overrides(run, frames, n_envs, tmp), *extra])
         cpu0 = time.process_time()
-        s = train(cfg, run.make_agent(), action=run.action)
+        s = train(cfg, run.make_agent())
         cpu = time.process_time() - cpu0  # the call's set-up included: a little above the loop's
     return {
         "frames": s["frames"],

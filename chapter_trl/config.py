@@ -154,13 +154,16 @@ def require(ok: bool, key: str, value, allowed: str) -> None:
         raise ConfigError(f"{key}={shown!r} is not allowed; {key} must be {allowed}")
 
 
-def validate(cfg: DictConfig, action: str, make_agent=None) -> None:
-    """Raise ConfigError for the first bad value; ``action`` is the algorithm's action kind.
-    Types were checked when the config was composed (``chapter_trl/schema.py``). The keys every
-    recipe has are checked here; an algorithm checks its own (exploration, target, learning
-    rates) in ``check_config(cfg)`` beside its ``make_agent``, found from ``make_agent``."""
-    task = get_task(cfg.task)  # unknown task -> ValueError listing the known ones
-    _check_run(cfg, task, action)
+def validate(cfg: DictConfig, action_kind: str | None = None, make_agent=None) -> None:
+    """Raise ConfigError for the first bad value. Types were checked when the config was composed
+    (``chapter_trl/schema.py``). The keys every recipe has are checked here; an algorithm checks
+    its own (the task's action kind, exploration, target, learning rates) in ``check_config(cfg)``
+    beside its ``make_agent``, found from ``make_agent``. ``action_kind`` (``discrete`` or
+    ``continuous``): the task's, for a make_agent whose module has no ``check_config``."""
+    get_task(cfg.task)  # unknown task -> ValueError listing the known ones
+    if action_kind is not None:
+        check_action_kind(cfg, action_kind)
+    _check_run(cfg)
     _check_learning(cfg)
     frames = cfg.exploration.get("annealing_frames")
     require(frames is None or frames >= 1, "exploration.annealing_frames", frames, ">= 1")
@@ -176,8 +179,19 @@ def algorithm_checks(make_agent):
     return getattr(module, "check_config", lambda cfg: None)
 
 
-def _check_run(cfg: DictConfig, task, action: str) -> None:
-    """Seed, threads, device, the task's action kind, the budget and the collector."""
+def check_action_kind(cfg: DictConfig, kind: str) -> None:
+    """The task's actions are of the ``kind`` (``discrete``, ``continuous``) the algorithm takes."""
+    task = get_task(cfg.task)
+    require(
+        task.action == kind,
+        "task",
+        cfg.task,
+        f"a task with {kind} actions for this recipe (it has {task.action} actions)",
+    )
+
+
+def _check_run(cfg: DictConfig) -> None:
+    """Seed, threads, device, the budget and the collector."""
     require(
         0 <= cfg.seed < 2**32 - 10_000,  # the evaluator's seed is seed + 10,000
         "seed",
@@ -186,12 +200,6 @@ def _check_run(cfg: DictConfig, task, action: str) -> None:
     )
     require(cfg.num_threads >= 1, "num_threads", cfg.num_threads, "an integer >= 1")
     _check_device(cfg.device)
-    require(
-        task.action == action,
-        "task",
-        cfg.task,
-        f"a task with {action} actions for this recipe (it has {task.action} actions)",
-    )
     require(cfg.total_frames > 0, "total_frames", cfg.total_frames, "a positive integer")
     from chapter_trl.collector import check_sizes
 

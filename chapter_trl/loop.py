@@ -11,6 +11,7 @@ import math
 import signal
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
@@ -102,17 +103,35 @@ class Progress:
     wall_time_s: float = 0.0  # training time before this process, when resumed
 
 
-def train(cfg: DictConfig, make_agent: Callable[[DictConfig, object], Agent], action: str) -> dict:
+def train(
+    cfg: DictConfig,
+    make_agent: Callable[[DictConfig, object], Agent],
+    action_kind: str | None = None,
+    *,
+    action: str | None = None,
+) -> dict:
     """Train until ``total_frames`` (or convergence, if ``stop_on_convergence``); returns the
     summary also written to ``<run_dir>/summary.json``. ``resume`` continues a checkpointed run.
     SIGTERM / SIGINT from the first line on (setup included): finish the batch, checkpoint,
-    return; the handlers they had come back however ``train`` ends."""
+    return; the handlers they had come back however ``train`` ends.
+
+    ``action_kind`` (``discrete``, ``continuous``): the kind of actions a make_agent of your own
+    takes, checked against the task's; DQN's and DDPG's check it themselves. ``action``: its
+    former name (deprecated)."""
+    if action is not None:
+        warnings.warn(
+            "train(action=...) is now train(action_kind=...): the kind of actions make_agent "
+            "takes (DQN's and DDPG's make_agent check it themselves)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        action_kind = action_kind or action
     with StopRequest() as stop:
-        return _train(cfg, make_agent, action, stop)
+        return _train(cfg, make_agent, action_kind, stop)
 
 
-def _train(cfg: DictConfig, make_agent, action: str, stop: StopRequest) -> dict:
-    run = setup(cfg, make_agent, action)
+def _train(cfg: DictConfig, make_agent, action_kind: str | None, stop: StopRequest) -> dict:
+    run = setup(cfg, make_agent, action_kind)
     run_loop(run, stop)
     return finish(run, stopped=stop.requested)  # a signal arriving later changes nothing
 
@@ -146,10 +165,10 @@ class Run:
         write_checkpoint(self.run_dir, p.frames, state, self.rb if memmap else None)
 
 
-def setup(cfg: DictConfig, make_agent, action: str) -> Run:
+def setup(cfg: DictConfig, make_agent, action_kind: str | None = None) -> Run:
     """Check the config, build every component, restore them when resuming. Everything that
     can reject the config runs before the first env step."""
-    validate(cfg, action, make_agent)
+    validate(cfg, action_kind, make_agent)
     task = get_task(cfg.task)
     rb = build_replay_buffer(cfg, task)
     run_dir, resuming = resolve_run_dir(cfg)

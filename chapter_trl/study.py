@@ -32,11 +32,8 @@ from chapter_trl.config import ConfigError, flatten, is_unset, load_config, over
 from chapter_trl.runlog import atomic_write_text, replot
 from chapter_trl.strategies import STRATEGIES, parse_strategy
 
-# recipe name -> (module with make_agent, action kind)
-RECIPES = {
-    "dqn": ("chapter_trl.algos.dqn", "discrete"),
-    "ddpg": ("chapter_trl.algos.ddpg", "continuous"),
-}
+# recipe name -> the module with its make_agent
+RECIPES = {"dqn": "chapter_trl.algos.dqn", "ddpg": "chapter_trl.algos.ddpg"}
 # keys that name where and how a run is written, not what it learns: left out of the hash
 HASH_FREE = ("run_dir", "resume", "logger.", "checkpoint.")
 
@@ -177,8 +174,7 @@ def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
 
         from chapter_trl.loop import train
 
-        module, action = RECIPES[c.recipe]
-        summary = train(cfg, importlib.import_module(module).make_agent, action=action)
+        summary = train(cfg, importlib.import_module(RECIPES[c.recipe]).make_agent)
     if summary["stopped_early"]:  # the loop took the signal: no job of this process starts
         _STOP["requested"] = True
     state = "stopped" if summary["stopped_early"] else "done"

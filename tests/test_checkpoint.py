@@ -106,7 +106,7 @@ def test_corrupt_checkpoint_is_refused_and_left_as_is(tmp_path, dqn_cfg):
     cfg = dqn_cfg(
         "total_frames=800", "collector.init_random_frames=400", "stop_on_convergence=false"
     )
-    train(cfg, make_agent, action="discrete")
+    train(cfg, make_agent)
     pointer = json.loads((tmp_path / "run" / "checkpoint.json").read_text())
     state = tmp_path / "run" / pointer["latest"] / "state.pt"
     data = state.read_bytes()
@@ -120,7 +120,6 @@ def test_corrupt_checkpoint_is_refused_and_left_as_is(tmp_path, dqn_cfg):
                 "resume=auto",
             ),
             make_agent,
-            action="discrete",
         )
     assert state.read_bytes() == data[: len(data) // 2]
 
@@ -149,7 +148,7 @@ def test_nan_stops_the_run_naming_the_step_and_keeps_the_last_checkpoint(
     old = signal.signal(signal.SIGTERM, mine)
     try:
         with pytest.raises(FloatingPointError, match="non-finite loss at update 300"):
-            train(cfg, make_agent, action="discrete")
+            train(cfg, make_agent)
         # the loop's stop handler is gone: a study running jobs in one process still hears SIGTERM
         assert signal.getsignal(signal.SIGTERM) is mine
     finally:
@@ -171,7 +170,7 @@ def test_same_seed_gives_identical_losses_and_returns(tmp_path, dqn_cfg):
             "stop_on_convergence=false",
             f"run_dir={tmp_path / name}",
         )
-        train(cfg, make_agent, action="discrete")
+        train(cfg, make_agent)
         rows.append(_rows(tmp_path / name))
     assert len(rows[0]["train/loss.csv"]) == 1008  # (2528 - 512) / 2 updates
     assert rows[0]["train/loss.csv"] == rows[1]["train/loss.csv"]
@@ -207,9 +206,9 @@ def test_a_run_on_an_env_that_cannot_be_pickled_mid_episode_resumes(tmp_path, dq
     )
     with monkeypatch.context() as m:
         m.setattr("chapter_trl.loop.StopRequest", _StopAfter32Batches)
-        stopped = train(cfg, make_agent, action="discrete")
+        stopped = train(cfg, make_agent)
     assert stopped["stopped_early"] and stopped["frames"] == 512
-    resumed = train(cfg, make_agent, action="discrete")
+    resumed = train(cfg, make_agent)
     assert resumed["frames"] == 768 and not resumed["stopped_early"]
     state, _ = read_checkpoint(tmp_path / "run")
     her = state["buffer"]["_her"]

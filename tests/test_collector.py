@@ -194,6 +194,5 @@ def test_the_run_collects_exactly_total_frames(dqn_cfg):
     summary = train(
         dqn_cfg("total_frames=1000", "collector.init_random_frames=400"),
         make_agent,
-        action="discrete",
     )
     assert summary["frames"] == 1000 and summary["updates"] == (1000 - 400) // 2

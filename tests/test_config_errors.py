@@ -27,7 +27,7 @@ BAD = [
 def test_bad_config_fails_before_training(dqn_cfg, tmp_path, overrides, named, allowed):
     cfg = dqn_cfg(*overrides.split())
     with pytest.raises(ValueError) as err:
-        train(cfg, make_agent, action="discrete")
+        train(cfg, make_agent)
     message = str(err.value)
     assert named in message and allowed in message, message
     assert not (tmp_path / "run").exists(), "a run folder was created before the config was checked"
@@ -161,21 +161,21 @@ def test_table_of_bad_configs(recipe, overrides, named, allowed, tmp_path, dqn_c
     cfg = (dqn_cfg if recipe == "dqn" else ddpg_cfg)(*overrides.split())
     algo, action = (dqn, "discrete") if recipe == "dqn" else (ddpg, "continuous")
     with pytest.raises(ValueError) as err:
-        train(cfg, algo.make_agent, action=action)
+        train(cfg, algo.make_agent)
     assert named in str(err.value) and allowed in str(err.value), str(err.value)
     assert not (tmp_path / "run").exists()
 
 
 def test_resume_with_a_changed_config_is_refused_with_a_diff(dqn_cfg, tmp_path):
     short = ("total_frames=600", "collector.init_random_frames=400")
-    train(dqn_cfg(*short), make_agent, action="discrete")
+    train(dqn_cfg(*short), make_agent)
     files = sorted((tmp_path / "run").rglob("*"))
     with pytest.raises(ValueError) as err:
-        train(dqn_cfg(*short, "optim.lr=0.5", "resume=auto"), make_agent, action="discrete")
+        train(dqn_cfg(*short, "optim.lr=0.5", "resume=auto"), make_agent)
     assert "changed config is refused" in str(err.value)
     assert "optim.lr: 0.0023 -> 0.5" in str(err.value)
     with pytest.raises(ValueError, match="already holds a checkpoint; pass resume=auto"):
-        train(dqn_cfg(*short), make_agent, action="discrete")
+        train(dqn_cfg(*short), make_agent)
     assert sorted((tmp_path / "run").rglob("*")) == files  # nothing written
 
 
@@ -203,10 +203,10 @@ def test_a_run_dir_that_cannot_be_a_folder_is_refused_before_anything_is_built(d
     a_file = tmp_path / "taken"
     a_file.write_text("not a folder")
     with pytest.raises(ValueError, match=r"run_dir='.*taken' is a file"):
-        train(dqn_cfg(f"run_dir={a_file}"), make_agent, action="discrete")
+        train(dqn_cfg(f"run_dir={a_file}"), make_agent)
     under_a_file = a_file / "run"
     with pytest.raises(ValueError, match=r"run_dir='.*taken/run' cannot be written"):
-        train(dqn_cfg(f"run_dir={under_a_file}"), make_agent, action="discrete")
+        train(dqn_cfg(f"run_dir={under_a_file}"), make_agent)
 
 
 def test_a_study_cell_that_is_not_a_mapping_is_named():
@@ -244,5 +244,24 @@ def test_a_wrapped_make_agent_still_checks_the_algorithms_keys(dqn_cfg, tmp_path
         return dqn.make_agent(cfg, env)
 
     with pytest.raises(ValueError, match=r"exploration.eps_init=1.5"):
-        train(dqn_cfg("exploration.eps_init=1.5"), mine, action="discrete")
+        train(dqn_cfg("exploration.eps_init=1.5"), mine)
+    assert not (tmp_path / "run").exists()
+
+
+def test_an_own_make_agent_names_its_action_kind_and_the_old_keyword_still_works(dqn_cfg, tmp_path):
+    """DQN's and DDPG's check_config check the task's action kind; a make_agent of a module
+    without one passes ``action_kind``. ``action=``, its former name, warns and does the same."""
+
+    def mine(cfg, env):  # a user's own algorithm (this module has no check_config)
+        raise AssertionError("the config is refused before make_agent is called")
+
+    cfg = dqn_cfg("task=Pendulum-v1")
+    message = r"task='Pendulum-v1'.*a task with discrete actions for this recipe"
+    with pytest.raises(ValueError, match=message):
+        train(cfg, mine, action_kind="discrete")
+    with (
+        pytest.warns(DeprecationWarning, match="action_kind"),
+        pytest.raises(ValueError, match=message),
+    ):
+        train(cfg, mine, action="discrete")
     assert not (tmp_path / "run").exists()

@@ -90,7 +90,7 @@ def test_ddpg_priorities_are_absolute_td_errors(ddpg_cfg):
 )
 def test_bad_ddpg_config_fails_before_training(ddpg_cfg, tmp_path, overrides, named):
     with pytest.raises(ValueError, match=named.replace(".", r"\.")):
-        train(ddpg_cfg(*overrides), ddpg.make_agent, action="continuous")
+        train(ddpg_cfg(*overrides), ddpg.make_agent)
     assert not (tmp_path / "run").exists()
 
 
@@ -98,7 +98,7 @@ def test_dqn_refuses_a_continuous_task(dqn_cfg):
     from chapter_trl.algos.dqn import make_agent
 
     with pytest.raises(ValueError, match="task='Pendulum-v1'.*discrete"):
-        train(dqn_cfg("task=Pendulum-v1"), make_agent, action="discrete")
+        train(dqn_cfg("task=Pendulum-v1"), make_agent)
 
 
 @pytest.mark.parametrize("n_envs", [1, 4])
@@ -115,13 +115,13 @@ def test_ddpg_trains_with_every_strategy(ddpg_cfg, strategy, n_envs):
         "network.hidden=[64,64]",
         "eval.every_episodes=100",
     )
-    summary = train(cfg, ddpg.make_agent, action="continuous")
+    summary = train(cfg, ddpg.make_agent)
     assert summary["frames"] == 1200 and summary["updates"] == 400
 
 
 @pytest.mark.slow
 def test_ddpg_solves_pendulum_within_25k_frames(ddpg_cfg):
-    summary = train(ddpg_cfg("total_frames=25000", "seed=1"), ddpg.make_agent, action="continuous")
+    summary = train(ddpg_cfg("total_frames=25000", "seed=1"), ddpg.make_agent)
     assert summary["best_eval_mean"] >= -200
     assert summary["converged"] and summary["frames"] <= 25008
 
@@ -167,5 +167,5 @@ def test_ddpg_her_solves_fetch_reach(ddpg_cfg):
     # chapter_trl/tuned/ddpg/FetchReach-v4.yaml: input normalisation, [256, 256], 10k frames
     cfg = ddpg_cfg("task=FetchReach-v4", "replay.strategy=h")
     assert cfg.tuned == "FetchReach-v4" and cfg.network.normalize_inputs
-    summary = train(cfg, ddpg.make_agent, action="continuous")
+    summary = train(cfg, ddpg.make_agent)
     assert summary["converged"] and summary["confirm_mean"] >= 0.9

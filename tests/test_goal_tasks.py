@@ -98,14 +98,14 @@ def test_her_on_a_task_without_goals_is_refused(dqn_cfg, tmp_path):
         ValueError,
         match="replay.strategy='h' uses HER, which needs a goal task.*got None.*one of MountainCar",
     ):
-        train(dqn_cfg("replay.strategy=h"), make_agent, action="discrete")
+        train(dqn_cfg("replay.strategy=h"), make_agent)
     assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.slow
 def test_her_solves_bitflip_15_and_plain_dqn_does_not(dqn_cfg, tmp_path):
     budget = ["task=BitFlip-15", "total_frames=8000", "stop_on_convergence=false"]
-    her = train(dqn_cfg(*budget, "replay.strategy=h"), make_agent, action="discrete")
+    her = train(dqn_cfg(*budget, "replay.strategy=h"), make_agent)
     assert her["success_rate"] >= 0.9 and her["converged"]
-    plain = train(dqn_cfg(*budget, f"run_dir={tmp_path / 'plain'}"), make_agent, action="discrete")
+    plain = train(dqn_cfg(*budget, f"run_dir={tmp_path / 'plain'}"), make_agent)
     assert plain["best_eval_mean"] < 0.2

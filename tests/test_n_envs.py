@@ -38,7 +38,7 @@ def test_cer_puts_the_newest_transition_of_each_env_in_every_batch(dqn_cfg, monk
         return rb
 
     monkeypatch.setattr("chapter_trl.loop.build_replay_buffer", spy)
-    summary = train(cfg, make_agent, action="discrete")
+    summary = train(cfg, make_agent)
     assert summary["frames"] == 2000 and seen["batches"] == summary["updates"] > 800
 
 
@@ -52,7 +52,7 @@ def test_n_envs_runs_the_same_frames_and_updates_and_counts_every_episode(dqn_cf
             "stop_on_convergence=false",
             f"run_dir={tmp_path / str(n)}",
         )
-        runs[n] = train(cfg, make_agent, action="discrete")
+        runs[n] = train(cfg, make_agent)
     assert runs[1]["frames"] == runs[4]["frames"] == 3000  # exactly the budget
     assert runs[1]["updates"] == runs[4]["updates"] == (3000 - 512) // 2
     # CartPole episodes under a mostly random policy last ~20 steps: ~150 of them either way
@@ -67,7 +67,6 @@ def test_dqn_with_four_envs_learns_cartpole(dqn_cfg):
     summary = train(
         dqn_cfg("seed=0", "collector.n_envs=4", "total_frames=16000"),
         make_agent,
-        action="discrete",
     )
     assert summary["frames"] == 16000
     assert summary["best_eval_mean"] >= 150, summary
@@ -84,6 +83,5 @@ def test_her_with_four_envs_solves_bitflip_15(dqn_cfg):
             "stop_on_convergence=false",
         ),
         make_agent,
-        action="discrete",
     )
     assert summary["success_rate"] >= 0.9 and summary["converged"], summary

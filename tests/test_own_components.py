@@ -57,7 +57,7 @@ def test_recipe_trains_with_the_users_sampler_and_transform(tmp_path, monkeypatc
     build = loop.build_replay_buffer
     monkeypatch.setattr(loop, "build_replay_buffer", capture)
     cfg = short_run(tmp_path, SAMPLER, TRANSFORM, f"replay.strategy={strategy}")
-    summary = loop.train(cfg, make_agent, action="discrete")
+    summary = loop.train(cfg, make_agent)
     rb = built["rb"]
     sampler = rb._sampler.base if strategy == "c" else rb._sampler
     assert isinstance(rb._sampler, CombinedSampler) == (strategy == "c")
@@ -146,5 +146,5 @@ def test_bad_component_specs_name_the_key(spec, message):
 def test_a_transform_that_is_not_one_is_refused(tmp_path):
     cfg = short_run(tmp_path, "replay.transforms=[{_target_: collections.OrderedDict}]")
     with pytest.raises(ValueError, match=r"replay.transforms\[0\]=OrderedDict\(\).*Transform"):
-        loop.train(cfg, make_agent, action="discrete")
+        loop.train(cfg, make_agent)
     assert not (tmp_path / "run").exists()  # refused before anything was written

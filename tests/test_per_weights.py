@@ -149,7 +149,7 @@ def test_p_runs_log_their_importance_weights(dqn_cfg, tmp_path):
         "collector.init_random_frames=400",
         "logger.every_updates=50",
     )
-    train(cfg, make_agent, action="discrete")
+    train(cfg, make_agent)
     train_dir = tmp_path / "run" / "logs" / "scalars" / "train"
     rows = [line.split(",") for line in (train_dir / "is_weight_min.csv").read_text().split()]
     means = [line.split(",") for line in (train_dir / "is_weight_mean.csv").read_text().split()]

@@ -137,6 +137,6 @@ def test_dqn_with_rank_based_per_learns_cartpole(dqn_cfg):
     from chapter_trl.loop import train
 
     cfg = dqn_cfg("seed=1", "total_frames=60000", "replay.strategy=p", "replay.prioritization=rank")
-    summary = train(cfg, make_agent, action="discrete")
+    summary = train(cfg, make_agent)
     assert summary["converged"], summary
     assert summary["confirm_mean"] >= 475

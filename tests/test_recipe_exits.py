@@ -33,7 +33,7 @@ def test_a_diverging_run_never_checkpoints_non_finite_weights(dqn_cfg, tmp_path)
     the loss alone let the next checkpoint hold them."""
     cfg = dqn_cfg("optim.lr=1e39", "optim.utd=0.0625", "checkpoint.every_frames=16")
     with pytest.raises(FloatingPointError, match="non-finite"):
-        train(cfg, make_agent, action="discrete")
+        train(cfg, make_agent)
     run = tmp_path / "run"
     if (run / "checkpoint.json").exists():
         state, _ = read_checkpoint(run)

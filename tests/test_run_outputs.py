@@ -22,7 +22,7 @@ def test_short_run_writes_everything_and_records_no_convergence(dqn_cfg, tmp_pat
         "eval.episodes=3",
         "task=MountainCar-v0",  # random play never reaches -110 in 1600 frames
     )
-    summary = train(cfg, make_agent, action="discrete")
+    summary = train(cfg, make_agent)
     run = tmp_path / "run"
     assert not summary["converged"] and summary["episodes_to_convergence"] is None
     assert summary["frames"] == 1600 and summary["episodes"] == 8  # 200-step episodes
@@ -46,7 +46,7 @@ def test_fresh_run_drops_the_rows_a_killed_attempt_left(dqn_cfg, tmp_path):
     stale.parent.mkdir(parents=True)
     stale.write_text("1,-999.0\n2,-999.0\n")
     cfg = dqn_cfg("total_frames=416", "collector.init_random_frames=400", "task=MountainCar-v0")
-    train(cfg, make_agent, action="discrete")
+    train(cfg, make_agent)
     assert _rows(stale) == [["1", "-200.0"], ["2", "-200.0"]]
 
 
@@ -54,7 +54,7 @@ def test_wandb_offline_run_lands_in_run_folder(dqn_cfg, tmp_path):
     cfg = dqn_cfg(
         "total_frames=300", "collector.init_random_frames=200", "logger.wandb.mode=offline"
     )
-    train(cfg, make_agent, action="discrete")
+    train(cfg, make_agent)
     assert list((tmp_path / "run" / "wandb").glob("offline-run-*"))
 
 
@@ -98,7 +98,6 @@ def test_the_run_uses_the_threads_its_config_names(dqn_cfg):
     train(
         dqn_cfg("num_threads=2", "total_frames=512", "collector.init_random_frames=496"),
         make_agent,
-        action="discrete",
     )
     assert torch.get_num_threads() == 2
 
@@ -113,7 +112,7 @@ def test_eval_every_frames_evaluates_on_an_env_step_grid(dqn_cfg, tmp_path):
         "eval.episodes=2",
         "task=MountainCar-v0",
     )
-    train(cfg, make_agent, action="discrete")
+    train(cfg, make_agent)
     scalars = tmp_path / "run" / "logs" / "scalars" / "eval"
     frames = [float(r[1]) for r in _rows(scalars / "frames.csv")]
     assert frames == [320.0, 640.0, 960.0, 1280.0, 1600.0]
@@ -127,4 +126,4 @@ def test_eval_every_frames_must_fit_the_batches(dqn_cfg):
 
     cfg = dqn_cfg("eval.every_frames=100")  # frames_per_batch 16
     with pytest.raises(ConfigError, match=r"eval.every_frames=100.*multiple of collector"):
-        train(cfg, make_agent, action="discrete")
+        train(cfg, make_agent)

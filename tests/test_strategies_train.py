@@ -29,7 +29,7 @@ def test_strategy_trains_dqn(strategy, n_envs, dqn_cfg, monkeypatch):
         return built["rb"]
 
     monkeypatch.setattr("chapter_trl.loop.build_replay_buffer", spy)
-    summary = train(cfg, make_agent, action="discrete")
+    summary = train(cfg, make_agent)
     assert summary["frames"] == 3000 and summary["updates"] == (3000 - 512) // 2
     rb = built["rb"]
     assert len(rb) == 3000

@@ -60,8 +60,7 @@ def test_shipped_study_sweeps_its_cells_and_every_run_validates(name):
     for cell in study_cells.values():
         for strategy in cell.strategies:
             run = run_config(cfg.study, cell, strategy, seed=0)
-            module, action = RECIPES[cell.recipe]
-            validate(run, action, importlib.import_module(module).make_agent)
+            validate(run, make_agent=importlib.import_module(RECIPES[cell.recipe]).make_agent)
             assert run.replay.strategy == strategy and run.task == cell.task
             assert run.checkpoint.keep_final is False and run.stop_on_convergence is False
             names.add(Path(run.run_dir).name)

@@ -26,7 +26,7 @@ from chapter_trl.algos.base import (
     policy_in_keys,
 )
 from chapter_trl.algos.lean import ForeachSoftUpdate, LeanDDPGLoss, LeanTD3Loss, lean_kwargs
-from chapter_trl.config import require
+from chapter_trl.config import check_action_kind, require
 
 
 class Algo(StrEnum):
@@ -127,6 +127,7 @@ def make_loss(cfg, actor, critic, env: EnvBase):
 
 def check_config(cfg) -> None:
     """DDPG's and TD3's own keys (``config.validate`` checks those every recipe has)."""
+    check_action_kind(cfg, "continuous")
     for key in ("lr_actor", "lr_critic"):
         require(cfg.optim[key] > 0, f"optim.{key}", cfg.optim[key], "> 0")
     check_target(cfg, hard=False)

@@ -26,7 +26,7 @@ from chapter_trl.algos.lean import (
     run_layers,
 )
 from chapter_trl.algos.torchrl_internals import qvalue_actor_network
-from chapter_trl.config import require
+from chapter_trl.config import check_action_kind, require
 
 
 def make_model(cfg, env: EnvBase) -> QValueActor:
@@ -102,6 +102,7 @@ class EpsilonGreedyQPolicy(TensorDictModuleBase):
 
 def check_config(cfg) -> None:
     """DQN's own keys (``config.validate`` checks those every recipe has)."""
+    check_action_kind(cfg, "discrete")
     require(cfg.optim.lr > 0, "optim.lr", cfg.optim.lr, "> 0")
     for key in ("eps_init", "eps_end"):
         value = cfg.exploration[key]

@@ -14,7 +14,7 @@ from chapter_trl.schema import register
 register()  # the config schemas, before hydra composes a recipe's config
 
 
-def run(name: str, cfg, make_agent, action: str) -> None:
+def run(name: str, cfg, make_agent) -> None:
     """A recipe's main: the task's tuned hyperparameters under the command line, train, print
     when it converged and where the run folder is. A bad value (ValueError, named by the
     check that found it) or a non-finite loss ends the command with that one message and
@@ -22,7 +22,7 @@ def run(name: str, cfg, make_agent, action: str) -> None:
     which frame, and the command that resumes it, with status 1."""
     try:
         cfg = with_tuned(name, cfg)
-        summary = train(cfg, make_agent, action=action)
+        summary = train(cfg, make_agent)
     except (ValueError, FloatingPointError) as err:
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
             raise

@@ -9,7 +9,7 @@ from chapter_trl.recipes import run
 
 @hydra.main(config_path="../conf", config_name="ddpg", version_base="1.3")
 def main(cfg):
-    run("ddpg", cfg, make_agent, action="continuous")
+    run("ddpg", cfg, make_agent)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ from chapter_trl.recipes import run
 
 @hydra.main(config_path="../conf", config_name="dqn", version_base="1.3")
 def main(cfg):
-    run("dqn", cfg, make_agent, action="discrete")
+    run("dqn", cfg, make_agent)
 
 
 if __name__ == "__main__":

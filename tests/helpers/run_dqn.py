@@ -46,4 +46,4 @@ if args and args[0] == "--kill-at-commit":
 
     checkpoint._commit = dying_commit
 
-train(load_config("dqn", args), make_agent, action="discrete")
+train(load_config("dqn", args), make_agent)
