@@ -178,8 +178,12 @@ def setup(cfg: DictConfig, make_agent, action_kind: str | None = None) -> Run:
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
 
-    env = make_env(task, cfg.seed, cfg.device)  # TorchRL's view of the task: its specs
-    agent = make_agent(cfg, env)
+    # TorchRL's view of the task, for its specs only (TorchRL's modules are built from specs);
+    # the collector steps gym envs of its own
+    specs = make_env(task, cfg.seed, cfg.device)
+    agent = make_agent(cfg, specs)
+    action_spec = specs.action_spec
+    specs.close()
     run_dir.mkdir(parents=True, exist_ok=True)
     if not resuming:
         atomic_write_text(run_dir / "config.yaml", to_yaml(cfg))
@@ -197,7 +201,7 @@ def setup(cfg: DictConfig, make_agent, action_kind: str | None = None) -> Run:
     collector = EnvCollector(
         lambda: make_gym_env(task),
         agent.policy,
-        lambda n: env.action_spec.rand((n,)),
+        lambda n: action_spec.rand((n,)),
         frames_per_batch=cfg.collector.frames_per_batch,
         total_frames=cfg.total_frames,
         init_random_frames=cfg.collector.init_random_frames,
