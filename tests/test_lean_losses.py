@@ -303,3 +303,38 @@ def test_matmul_precision_auto_picks_by_cpu(monkeypatch, precision, amx, vendor,
     monkeypatch.setattr(lean, "cpu_vendor", lambda: vendor)
     assert lean.matmul_mode(precision, "cpu") == expected
     assert lean.matmul_mode("auto", "cuda") is None
+
+
+def test_a_lean_loss_refuses_a_set_up_it_does_not_mirror(dqn_cfg, ddpg_cfg):
+    """Per-sample losses, a tanh-ended actor, a critic reading (inputs, action): what the lean
+    losses mirror. Anything else is refused when the loss is made, naming it."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torchrl.modules import ValueOperator
+
+    from chapter_trl.algos import ddpg, dqn
+    from chapter_trl.algos.lean import LeanDDPGLoss, LeanDQNLoss, LeanTD3Loss
+    from chapter_trl.envs import make_env
+    from chapter_trl.envs.tasks import get_task
+
+    cfg = dqn_cfg()
+    actor = dqn.make_model(cfg, make_env(get_task(cfg.task), 0))
+    with pytest.raises(NotImplementedError, match='LeanDQNLoss .* reduction="none"'):
+        LeanDQNLoss(actor, action_space=actor.spec, reduction="mean")
+    LeanDQNLoss(actor, action_space=actor.spec, reduction="none")  # mirrored
+
+    cfg = ddpg_cfg("task=Pendulum-v1")
+    env = make_env(get_task(cfg.task), 0)
+    actor, critic = ddpg.make_actor(cfg, env), ddpg.make_critic(cfg, env)
+    for loss in (LeanDDPGLoss, LeanTD3Loss):
+        kw = {"action_spec": env.action_spec} if loss is LeanTD3Loss else {}
+        with pytest.raises(NotImplementedError, match='reduction="none"'):
+            loss(actor, critic, reduction="mean", **kw)
+        untanhed = TensorDictSequential(
+            actor[0], TensorDictModule(torch.nn.Identity(), ["action_param"], ["action"])
+        )
+        with pytest.raises(NotImplementedError, match="TanhModule ending the actor"):
+            loss(untanhed, critic, reduction="none", **kw)
+        swapped = ValueOperator(critic.module, in_keys=["action", "observation"])
+        with pytest.raises(NotImplementedError, match="critic that reads the actor's inputs"):
+            loss(actor, swapped, reduction="none", **kw)
+        loss(actor, critic, reduction="none", **kw)  # mirrored

@@ -25,6 +25,7 @@ from enum import StrEnum
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
+from torchrl.modules import TanhModule
 from torchrl.objectives import DDPGLoss, DQNLoss, HardUpdate, SoftUpdate, TD3Loss
 from torchrl.objectives.utils import ValueEstimators, distance_loss
 
@@ -168,6 +169,16 @@ class _MirrorsTD0:
         return super().make_value_estimator(value_type, **hyperparams)
 
 
+def _refuse_unless(loss, mirrored: bool, what: str) -> None:
+    """A lean loss mirrors TorchRL's in the configuration the recipes build; anything else is
+    refused when the loss is made, naming what is not mirrored."""
+    if not mirrored:
+        raise NotImplementedError(
+            f"{type(loss).__name__} mirrors TorchRL's loss {what} only; set loss.lean=false to "
+            "use TorchRL's own loss"
+        )
+
+
 def _weighted(loss, value: torch.Tensor, td: TensorDictBase) -> torch.Tensor:
     """``reduction="none"`` with PER weights, as TorchRL's ``_reduce_loss``: w_i * l_i."""
     weights = priority_weight(loss, td)
@@ -182,6 +193,7 @@ class LeanDQNLoss(_MirrorsTD0, DQNLoss):
         self._low = low_precision
         if self.action_space != "categorical":
             raise TypeError(f"LeanDQNLoss takes categorical actions, not {self.action_space}")
+        _refuse_unless(self, self.reduction == "none", 'with reduction="none" (per-sample losses)')
         mlp, self._online = mlp_layers(self.value_network, self.value_network_params)
         self._prepare = mlp.prepare  # a bound method: the MLP is not registered a second time
         _, self._target_layers = mlp_layers(self.value_network, self.target_value_network_params)
@@ -218,8 +230,16 @@ class _LeanActorCritic:
         self._actor_prepare = mlp.prepare
         _, self._target_actor = mlp_layers(self.actor_network, self.target_actor_network_params)
         tanh = self.actor_network[-1]
+        _refuse_unless(self, self.reduction == "none", 'with reduction="none" (per-sample losses)')
+        _refuse_unless(self, isinstance(tanh, TanhModule), "with a TanhModule ending the actor")
         self._actor_keys = list(self.actor_network.in_keys)
         self._action_key = tanh.out_keys[0]
+        critic = self.qvalue_network if hasattr(self, "qvalue_network") else self.value_network
+        _refuse_unless(
+            self,
+            list(critic.in_keys) == [*self._actor_keys, self._action_key],
+            "with a critic that reads the actor's inputs, then its action",
+        )
         self._scale = (tanh.non_trivial, tanh.action_low, tanh.action_high)
 
     def _act(self, layers: Layers, td: TensorDictBase) -> torch.Tensor:
