@@ -11,9 +11,10 @@ branches; the grid is smaller (two sizes, no RNG-subclass buffers, which change 
 
 The core scenarios (a buffer's own generator, cursor, add/empty/extend/sample/index, in-place
 writes, epochs without replacement, batch-size errors, trajectories under PER) follow below on
-ours, TorchRL's buffers as the reference where they share the scenario. Not ported, as we ship
+ours, TorchRL's buffers as the reference where they share the scenario, and test_rb_transforms.py's
+TestTransforms on our buffers for every strategy kind (HER in both modes). Not ported, as we ship
 nothing they test: consumption (``consume``), prefetch, sample units, sequence samplers,
-``update_if_present``, distributed/remote buffers, stats.
+``update_if_present``, distributed/remote buffers, stats, TorchRL's own transforms' behaviour.
 """
 
 from __future__ import annotations
@@ -451,3 +452,72 @@ def test_a_her_buffers_generator_makes_its_goals_repeat(her_mode, strategy):
     for a, b in zip(first, second):
         assert torch.equal(a, b)
     assert (first[1] != -5.0).any()  # some goals were relabelled
+
+
+# --- test_rb_transforms.py (TestTransforms) ------------------------------------------------------
+# ours by strategy, HER in both modes: sample-time transforms see the batch the loss sees (after
+# HER's relabelling), write-time ones (invert=True) what is stored
+TRANSFORM_BUFFERS = ["baseline", "c", "p", "h", "chp", "h-store"]
+
+
+def goal_rb(name: str, **kwargs):
+    from tests.test_torchrl_rb_ported import ReachGoal
+
+    strategy, _, mode = name.partition("-")
+    return make_replay_buffer(
+        strategy, 200, 16, her_mode=mode or "sample", goal_task=ReachGoal(), **kwargs
+    )
+
+
+def goal_data():
+    from tests.test_torchrl_rb_ported import episodes
+
+    data = episodes([6, 9, 5], tag="step")
+    data["pixels"] = torch.randn(20, 2, 3, 1)  # an image-like key for shape transforms
+    return data
+
+
+@pytest.mark.parametrize("name", TRANSFORM_BUFFERS)
+@pytest.mark.parametrize("how", ["append", "insert"])
+def test_an_added_transform_sees_the_sampled_batch(name, how):
+    from torchrl.envs.transforms import CatTensors
+
+    rb = goal_rb(name)
+    rb.extend(goal_data())
+    keys = ["observation", "desired_goal"]
+    cat = CatTensors(in_keys=keys, out_key="obs_goal", del_keys=False, sort=False)
+    rb.append_transform(cat) if how == "append" else rb.insert_transform(0, cat)
+    batch = rb.sample()
+    assert batch["obs_goal"].shape == (16, 7)
+    torch.testing.assert_close(batch["obs_goal"][:, 4:], batch["desired_goal"])  # relabelled
+
+
+@pytest.mark.parametrize("name", TRANSFORM_BUFFERS)
+def test_transforms_given_at_init_and_inserted_run_in_order(name):
+    from torchrl.envs.transforms import FlattenObservation, SqueezeTransform
+
+    flatten = FlattenObservation(-2, -1, in_keys=["pixels"], out_keys=["flat"])
+    rb = goal_rb(name, transforms=[flatten])
+    rb.extend(goal_data())
+    assert rb.sample()["flat"].shape == (16, 2, 3, 1)[:1] + (2, 3)  # [16, 2, 3 * 1]
+    rb.insert_transform(0, SqueezeTransform(-1, in_keys=["pixels"]))  # before the flatten
+    assert rb.sample()["flat"].shape == (16, 6)
+    with pytest.raises(ValueError):
+        rb.insert_transform(10, SqueezeTransform(-1, in_keys=["pixels"]))
+
+
+@pytest.mark.parametrize("name", TRANSFORM_BUFFERS)
+def test_a_callable_transform_and_an_inverted_one(name):
+    rb = goal_rb(name)
+    data = goal_data()
+    data["pixels"] = torch.zeros_like(data["pixels"])
+
+    def add_one(td):
+        td["pixels"] += 1
+        return td
+
+    rb.append_transform(add_one, invert=True)  # at write time, on what is stored
+    rb.extend(data)
+    assert (rb.storage[: len(rb)]["pixels"] == 1).all()
+    rb.append_transform(lambda td: td.set("marked", torch.ones(td.shape)))  # a plain callable
+    assert (rb.sample()["marked"] == 1).all()

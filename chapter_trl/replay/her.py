@@ -292,7 +292,15 @@ class HindsightReplayBuffer(_Hindsight):
     def append_transform(self, transform: Transform, *, invert: bool = False, **kwargs):
         if invert:  # a write-time transform: TorchRL's, before anything is stored
             return super().append_transform(transform, invert=True, **kwargs)
-        self.after_relabel.append(transform)
+        self.after_relabel.append(_sample_time(transform))
+        return self
+
+    def insert_transform(self, index: int, transform: Transform, *, invert: bool = False):
+        """At ``index`` among the sample-time transforms, which run after the relabelling (as
+        ``append_transform``'s); write-time ones (``invert``) go to TorchRL's place."""
+        if invert:
+            return super().insert_transform(index, transform, invert=True)
+        self.after_relabel.insert(index, _sample_time(transform))
         return self
 
     def _goal_slots(self, slots: np.ndarray, last: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -440,6 +448,16 @@ class HindsightStoreReplayBuffer(_Hindsight):
     def loads(self, path) -> None:
         super().loads(path)
         self._running = torch.load(Path(path) / "her_running.pt", weights_only=False)
+
+
+def _sample_time(transform) -> Transform:
+    """A transform as TorchRL's buffer takes one for sampling: a plain callable wrapped, in eval
+    mode (a transform with running statistics does not update them on replayed data)."""
+    from torchrl.envs.transforms.transforms import _CallableTransform
+
+    if not isinstance(transform, Transform) and callable(transform):
+        transform = _CallableTransform(transform)
+    return transform.eval()
 
 
 def _copy(value):
