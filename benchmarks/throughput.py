@@ -112,7 +112,6 @@ RUNS = {
         "dqn",
         "BitFlip-20",
         10_000,
-        "discrete",
         (
             "replay.strategy=h",
             "replay.her_strategy=future",
