@@ -273,9 +273,9 @@ def test_a_failing_job_says_so_at_once_and_the_study_fails(tmp_path):
     proc = _study(tmp_path, "seed=0", "++study.run.optim.lr=-1")
     out, _ = proc.communicate(timeout=300)
     assert proc.returncode != 0
-    failed = [line for line in out.splitlines() if ": FAILED: " in line]
-    assert len(failed) == 2, out[-3000:]  # seed 0 of the smoke study: baseline and c
-    assert all("optim.lr=-1" in line for line in failed), failed
+    # counted by pattern: two workers' lines can share one line of the pipe
+    failed = re.findall(r"(\S+) seed 0: FAILED: ConfigError: optim\.lr=-1", out)
+    assert sorted(failed) == ["baseline", "c"], out[-3000:]  # seed 0 of the smoke study
 
 
 def test_a_run_held_by_another_process_is_skipped(tmp_path):
