@@ -2,6 +2,7 @@
 
     python benchmarks/gemm.py                 # 3 rounds, every library
     python benchmarks/gemm.py --rounds 1 --libs torch numpy
+    python benchmarks/gemm.py --narrow        # DDPG's first layer (3 inputs) instead
 
 DDPG Pendulum's [400, 300] networks at batch 256 spend their update in three shapes of the
 400x300 layer: the forward ``x @ W.T`` (256x400 @ 400x300), the weight gradient ``g.T @ x``
@@ -13,6 +14,11 @@ used more than one thread, whatever it was told; ``--core N`` pins every library
 Libraries alternate within a round; the figures are medians over rounds. ``--isa avx2`` holds
 every library to AVX2 (torch: ``ATEN_CPU_CAPABILITY``, oneDNN's and MKL's ISA caps; XLA:
 ``--xla_cpu_max_isa``), to measure the AVX2 path on a CPU that has more.
+
+``--narrow`` times the first layer's gradients instead (3 inputs into 400 units, batch 256): the
+weight gradient in autograd's layout ``g.T @ x`` (400x256 @ 256x3, ``g.T`` a transposed view) and
+transposed ``(x.T @ g).T`` (3x256 @ 256x400), the input gradient ``g @ W`` (256x400 @ 400x3):
+what ``chapter_trl/algos/openblas.narrow_linear`` chooses between.
 
 The last line is one JSON object: per library and shape, us per call, GFLOP/s and cpu/wall; and
 the CPU it ran on.
@@ -34,10 +40,16 @@ from throughput import worker_env as throughput_worker_env
 ROOT = Path(__file__).resolve().parents[1]
 # (name, m, k, n): an [m, k] @ [k, n] product
 SHAPES = (("forward", 256, 400, 300), ("weight_grad", 300, 256, 400), ("input_grad", 256, 300, 400))
+# DDPG's first layer (--narrow); a trailing True: the left operand is a transposed view
+NARROW_SHAPES = (
+    ("weight_grad_autograd", 400, 256, 3, True),
+    ("weight_grad_transposed", 3, 256, 400, True),
+    ("input_grad", 256, 400, 3, False),
+)
 LIBS = ("torch", "numpy", "jax")
 
 
-def worker(lib: str, seconds: float, core: int | None = None) -> dict:
+def worker(lib: str, seconds: float, core: int | None = None, narrow: bool = False) -> dict:
     """Time each shape for about ``seconds``; {shape: {"us", "gflops", "cpu_per_wall"}}. With
     ``core``, pinned to that core first (as benchmarks/throughput.py's workers)."""
     if core is not None:
@@ -45,8 +57,10 @@ def worker(lib: str, seconds: float, core: int | None = None) -> dict:
     import numpy as np
 
     out = {}
-    for name, m, k, n in SHAPES:
+    for name, m, k, n, *view in NARROW_SHAPES if narrow else SHAPES:
         a = np.random.default_rng(0).standard_normal((m, k), dtype=np.float32)
+        if view and view[0]:  # stored [k, m], used transposed (as autograd's grad.t())
+            a = np.ascontiguousarray(a.T).T
         b = np.random.default_rng(1).standard_normal((k, n), dtype=np.float32)
         if lib == "torch":
             import torch
@@ -101,20 +115,23 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=2.0, help="timed seconds per shape")
     ap.add_argument("--isa", choices=["avx2"], help="hold every library to this ISA")
     ap.add_argument("--core", type=int, help="pin every library to this core (default: unpinned)")
+    ap.add_argument("--narrow", action="store_true", help="DDPG's first layer's gradients")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        print(json.dumps(worker(args.worker, args.seconds, args.core)))
+        print(json.dumps(worker(args.worker, args.seconds, args.core, args.narrow)))
         return
     sys.path.insert(0, str(ROOT))
     from chapter_trl.machine import cpu_info
 
+    shapes = NARROW_SHAPES if args.narrow else SHAPES
     rounds: dict[str, list[dict]] = {lib: [] for lib in args.libs}
     for rnd in range(args.rounds):
         for lib in args.libs:
             proc = subprocess.run(
                 [sys.executable, __file__, "--worker", lib, "--seconds", str(args.seconds)]
-                + ([] if args.core is None else ["--core", str(args.core)]),
+                + ([] if args.core is None else ["--core", str(args.core)])
+                + (["--narrow"] if args.narrow else []),
                 capture_output=True,
                 text=True,
                 env=worker_env(lib, args.isa),
@@ -135,7 +152,7 @@ def main() -> None:
                 key: statistics.median(r[name][key] for r in rows)
                 for key in ("us", "gflops", "cpu_per_wall")
             }
-            for name, *_ in SHAPES
+            for name, *_ in shapes
         }
         for lib, rows in rounds.items()
         if rows
@@ -143,10 +160,11 @@ def main() -> None:
     print(f"\nmedians over {args.rounds} rounds, one thread{', AVX2 only' if args.isa else ''}:")
     print("| shape | " + " | ".join(f"{lib} us (GFLOP/s)" for lib in figures) + " |")
     print("| --- |" + " ---: |" * len(figures))
-    for name, *_ in SHAPES:
+    for name, *_ in shapes:
         cells = [f"{f[name]['us']:.0f} ({f[name]['gflops']:.0f})" for f in figures.values()]
         print(f"| {name} | " + " | ".join(cells) + " |")
-    print(json.dumps({"gemm": figures, "isa": args.isa, "core": args.core, "cpu": cpu_info()}))
+    row = {"gemm": figures, "narrow": args.narrow, "isa": args.isa, "core": args.core}
+    print(json.dumps(row | {"cpu": cpu_info()}))
 
 
 if __name__ == "__main__":

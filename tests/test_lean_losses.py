@@ -263,9 +263,13 @@ def test_a_lean_loss_refuses_an_estimator_it_does_not_mirror(recipe, dqn_cfg, dd
             agent.loss.make_value_estimator(ValueEstimators.TD1, gamma=0.9)
 
 
-def test_openblas_linear_is_torchs_linear_forward_and_backward():
-    """The OpenBLAS layer against ``torch.nn.functional.linear``: output and all three
-    gradients, with a non-contiguous incoming gradient; numpy's OpenBLAS held to one thread."""
+@pytest.mark.parametrize(
+    "layer,width_in,width_out", [("linear", 400, 300), ("narrow_linear", 3, 400)]
+)
+def test_openblas_linear_is_torchs_linear_forward_and_backward(layer, width_in, width_out):
+    """The OpenBLAS layer (a hidden one) and the narrow-input one (DDPG's first) against
+    ``torch.nn.functional.linear``: output and all three gradients, with a non-contiguous
+    incoming gradient; numpy's OpenBLAS held to one thread."""
     from chapter_trl.algos import openblas
 
     if not openblas.available():
@@ -273,10 +277,11 @@ def test_openblas_linear_is_torchs_linear_forward_and_backward():
     openblas.set_threads(1)
     assert openblas.threads() == 1
     g = torch.Generator().manual_seed(0)
-    x, w, b = (torch.randn(s, generator=g) for s in ((256, 400), (300, 400), (300,)))
-    grad = torch.randn(300, 256, generator=g).T  # a transposed (non-contiguous) gradient
+    shapes = ((256, width_in), (width_out, width_in), (width_out,))
+    x, w, b = (torch.randn(s, generator=g) for s in shapes)
+    grad = torch.randn(width_out, 256, generator=g).T  # a transposed (non-contiguous) gradient
     outs = []
-    for f in (openblas.linear, torch.nn.functional.linear):
+    for f in (getattr(openblas, layer), torch.nn.functional.linear):
         xs, ws, bs = (t.clone().requires_grad_() for t in (x, w, b))
         y = f(xs, ws, bs)
         y.backward(grad)

@@ -95,14 +95,18 @@ def run_layers(
     ``torch.bfloat16``, in that dtype (inputs and weights cast, float32 accumulation inside the
     kernel, gradients back in float32 for the float32 weights; on a CPU with AMX several times
     faster, README, Speed); ``OPENBLAS``, float32 in numpy's OpenBLAS (2-D layers; faster than
-    MKL on AMD CPUs, ``benchmarks/gemm.py``). Every other layer and the output stay float32 in
+    MKL on AMD CPUs, ``benchmarks/gemm.py``), and a narrow input layer's gradients in the layouts
+    BLAS runs fast (``openblas.narrow_linear``). Every other layer and the output stay float32 in
     torch. ReLU runs in place (a layer's backward does not read its output).
     """
     last = len(layers) - 1
     for i, (w, b) in enumerate(layers):
         big = w.shape[-1] * w.shape[-2] >= LOW_PRECISION_MIN_WEIGHTS
-        if low == OPENBLAS and big and w.ndim == 2 and x.ndim == 2:
+        flat = w.ndim == 2 and x.ndim == 2
+        if low == OPENBLAS and big and flat:
             x = openblas.linear(x, w, b)
+        elif low == OPENBLAS and flat and w.shape[1] <= openblas.NARROW:
+            x = openblas.narrow_linear(x, w, b)
         else:
             if big and isinstance(low, torch.dtype):
                 x, w, b = x.to(low), w.to(low), b.to(low)

@@ -86,3 +86,35 @@ class _Linear(torch.autograd.Function):
 def linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``torch.nn.functional.linear`` for 2-D float32 CPU inputs, through OpenBLAS."""
     return _Linear.apply(x.contiguous(), w, b)
+
+
+class _NarrowLinear(torch.autograd.Function):
+    """``x @ w.T + b`` for a narrow input (a few features, DDPG's 3-4 into 400), with gradients
+    in the layouts BLAS runs fast: autograd's own ``grad.T @ x`` and ``grad @ w`` are GEMMs with
+    an inner or outer dimension of 3-4, which MKL's sgemm runs 4-5x slower on Zen 2 than
+    ``(x.T @ grad).T`` in MKL and ``grad @ w`` in OpenBLAS (``benchmarks/gemm.py --narrow``)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(x, w)
+        return torch.nn.functional.linear(x, w, b)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        x, w = ctx.saved_tensors
+        grad = grad.contiguous()
+        gx = None
+        if ctx.needs_input_grad[0]:
+            gx = torch.from_numpy(grad.numpy() @ w.detach().numpy())
+        gw = torch.mm(x.t(), grad).t() if ctx.needs_input_grad[1] else None
+        gb = grad.sum(0) if ctx.needs_input_grad[2] else None
+        return gx, gw, gb
+
+
+NARROW = 16  # a layer with at most this many inputs is narrow (``narrow_linear``)
+
+
+def narrow_linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``torch.nn.functional.linear`` for a 2-D float32 CPU input of at most ``NARROW`` features,
+    its gradients computed in the fast layouts (``_NarrowLinear``)."""
+    return _NarrowLinear.apply(x.contiguous(), w, b)
