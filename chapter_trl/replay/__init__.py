@@ -13,7 +13,7 @@ from enum import StrEnum
 from typing import Any
 
 import torch
-from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers import Sampler
 from torchrl.envs.transforms import Transform
 
@@ -28,6 +28,7 @@ from chapter_trl.replay.samplers import (
     UniformSampler,
     WeightNorm,
 )
+from chapter_trl.replay.storage import GatherMemmapStorage, GatherTensorStorage
 from chapter_trl.strategies import SEED_NAMES, STRATEGIES, parse_strategy  # noqa: F401 (the API)
 
 
@@ -136,7 +137,7 @@ def make_replay_buffer(
             f"in [1, batch_size={batch_size})",
         )
         sampler = CombinedSampler(sampler, n_latest)
-    storage_cls = LazyTensorStorage if storage == "tensor" else LazyMemmapStorage
+    storage_cls = GatherTensorStorage if storage == "tensor" else GatherMemmapStorage
     kwargs = {
         "storage": storage_cls(capacity, device=device),
         "sampler": sampler,
