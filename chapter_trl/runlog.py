@@ -22,7 +22,6 @@ class WandbMode(StrEnum):
     disabled = "disabled"
 
 
-WANDB_MODES = tuple(WandbMode)
 # the logger's keys whose type the yaml default cannot say (chapter_trl/schema.py)
 CONFIG_TYPES = {
     "logger.wandb.mode": WandbMode,
