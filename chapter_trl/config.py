@@ -9,9 +9,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.envs.tasks import get_task
-from chapter_trl.schema import register
-
-CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # shipped in the wheel, beside the code
+from chapter_trl.schema import CONFIG_DIR, register
 
 
 class ConfigError(ValueError):

@@ -24,7 +24,7 @@ from typing import Any
 
 from omegaconf import MISSING, OmegaConf
 
-CONF = Path(__file__).resolve().parent / "conf"
+CONFIG_DIR = Path(__file__).resolve().parent / "conf"  # shipped in the wheel, beside the code
 RECIPES = {"dqn": "DQNConfig", "ddpg": "DDPGConfig"}  # recipe yaml -> schema class name
 # modules whose CONFIG_TYPES give the types the yaml defaults cannot
 OWNERS = (
@@ -54,7 +54,7 @@ def recipe_defaults(recipe: str) -> dict:
     """The defaults a recipe's yaml composes (``common.yaml`` under ``<recipe>.yaml``), as plain
     values, without hydra's sections."""
     merged = OmegaConf.merge(
-        OmegaConf.load(CONF / "common.yaml"), OmegaConf.load(CONF / f"{recipe}.yaml")
+        OmegaConf.load(CONFIG_DIR / "common.yaml"), OmegaConf.load(CONFIG_DIR / f"{recipe}.yaml")
     )
     tree = OmegaConf.to_container(merged)
     return {k: v for k, v in tree.items() if k not in NOT_CONFIG}

@@ -272,9 +272,8 @@ class HindsightReplayBuffer(_Hindsight):
         # index arithmetic in numpy: at batch 256 a torch op's dispatch costs more than the work
         slots = torch.as_tensor(info["index"]).reshape(-1).numpy()
         last = self._last[slots]
-        u = _uniform(
-            2 * slots.size, self._generator
-        )  # one draw for "relabel?", one for "which goal"
+        # one draw for "relabel?", one for "which goal"
+        u = _uniform(2 * slots.size, self._generator)
         mask = (u[: slots.size] < self.relabel_fraction) & (last >= 0)
         if data.is_locked:
             data.unlock_()
