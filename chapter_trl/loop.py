@@ -220,6 +220,11 @@ def run_loop(run: Run, stop: StopRequest) -> None:
     """collect -> store -> learn -> evaluate -> checkpoint, until the budget, convergence (with
     ``stop_on_convergence``) or a stop signal."""
     cfg, p, rb, agent, log = run.cfg, run.p, run.rb, run.agent, run.log
+    # the keys read per batch or per update, read once: an OmegaConf lookup costs ~35 us here,
+    # ~2% of a DQN CartPole run when done per update
+    init_random, utd = cfg.collector.init_random_frames, cfg.optim.utd
+    log_every, checkpoint_every = cfg.logger.every_updates, cfg.checkpoint.every_frames
+    stop_on_convergence = cfg.stop_on_convergence
     run.start = start = time.perf_counter() - p.wall_time_s
     pbar = tqdm(total=cfg.total_frames, initial=p.frames, unit="f", disable=not cfg.logger.progress)
     for data in run.collector:
@@ -238,15 +243,15 @@ def run_loop(run: Run, stop: StopRequest) -> None:
             log.log({"train/episode_return": ret, "train/episode_length": length}, p.episodes)
 
         # 2. learn: utd updates per frame collected after the random warm-up
-        learn_frames = min(data.numel(), p.frames - cfg.collector.init_random_frames)
-        p.update_credit += max(0, learn_frames) * cfg.optim.utd
+        learn_frames = min(data.numel(), p.frames - init_random)
+        p.update_credit += max(0, learn_frames) * utd
         while p.update_credit >= 1:
             p.update_credit -= 1
             batch = rb.sample()
             loss, td_abs = agent.update(batch)
             check_finite(loss=loss, priority=td_abs, update=agent.n_updates, frames=p.frames)
             rb.update_priority(batch["index"], td_abs)
-            if agent.n_updates % cfg.logger.every_updates == 0:
+            if agent.n_updates % log_every == 0:
                 fps = p.frames / (time.perf_counter() - start)
                 log.log(
                     {"train/loss": loss, "train/buffer_size": len(rb), "train/fps": fps}
@@ -268,11 +273,11 @@ def run_loop(run: Run, stop: StopRequest) -> None:
             eval=f"{p.last_eval:.1f}",
             refresh=False,
         )
-        finished = (run.convergence.converged and cfg.stop_on_convergence) or stop.requested
+        finished = (run.convergence.converged and stop_on_convergence) or stop.requested
         # 4. checkpoint every checkpoint.every_frames
-        if cfg.checkpoint.every_frames and p.frames >= p.next_checkpoint and not finished:
-            p.next_checkpoint += cfg.checkpoint.every_frames * (
-                1 + (p.frames - p.next_checkpoint) // cfg.checkpoint.every_frames
+        if checkpoint_every and p.frames >= p.next_checkpoint and not finished:
+            p.next_checkpoint += checkpoint_every * (
+                1 + (p.frames - p.next_checkpoint) // checkpoint_every
             )
             run.checkpoint()
         if finished:

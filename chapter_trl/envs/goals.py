@@ -35,18 +35,34 @@ class GoalFunctions:
 def _one(fn, achieved, desired, td: dict | None = None, **fields) -> float:
     """Call a batched goal function on one transition of numpy arrays; ``td``/``fields`` hold the
     other entries a reward may need (pre-step observation, action), keyed as in a stored
-    transition (nested keys as tuples)."""
+    transition (nested keys as tuples).
+
+    Every env step calls this, so its tensors are made the cheap way (``from_numpy`` of a
+    float32 view, no copy) and the goal function runs in inference mode, with the same values
+    (the goal functions only read their inputs). With ``_norm``, a LunarLander-v3-goal step went
+    from ~480 to ~400 us (the env's own: ~55), MountainCar-v0-goal from ~147 to ~135 and
+    Pendulum-v1-goal from ~307 to ~264: what is left is the goal functions' ~3-6 us per torch
+    op on one row."""
     td = {**(td or {}), **fields}
+    with torch.inference_mode():
+        value = fn(_row(achieved), _row(desired), {k: _row(v) for k, v in td.items()})
+        return value.reshape(-1)[0].item()
 
-    def batch(x):
-        x = np.asarray(x)
-        return torch.as_tensor(x if x.dtype == bool else x.astype(np.float32))[None]
 
-    return (
-        fn(batch(achieved), batch(desired), {k: batch(v) for k, v in td.items()})
-        .reshape(-1)[0]
-        .item()
-    )
+def _norm(x: torch.Tensor) -> torch.Tensor:
+    """The Euclidean norm over the last dim, kept: what ``x.norm(dim=-1, keepdim=True)`` calls,
+    without the Python of ``torch.norm`` (~4 us a call, several a step)."""
+    return torch.linalg.vector_norm(x, dim=-1, keepdim=True)
+
+
+def _row(x) -> torch.Tensor:
+    """``x`` as a batch of one: a [1, ...] tensor, float32 (bool stays bool)."""
+    x = np.asarray(x)
+    if x.dtype != bool:
+        x = x.astype(np.float32, copy=False)
+    if not x.flags.writeable:  # torch shares a numpy array's memory only when it is writeable
+        x = x.copy()
+    return torch.from_numpy(x.reshape(1, *x.shape))
 
 
 # --- BitFlip (Andrychowicz et al., 2017, section 3.1) -------------------------------------------
@@ -283,8 +299,8 @@ class LunarLanderGoals(GoalFunctions):
     def shaping(obs, goal):
         pos, vel, angle, legs = obs[..., 0:2], obs[..., 2:4], obs[..., 4:5], obs[..., 6:8]
         return (
-            -100 * (pos - goal).norm(dim=-1, keepdim=True)
-            - 100 * vel.norm(dim=-1, keepdim=True)
+            -100 * _norm(pos - goal)
+            - 100 * _norm(vel)
             - 100 * angle.abs()
             + 10 * legs.sum(-1, keepdim=True)
         )
@@ -316,7 +332,7 @@ class LunarLanderGoals(GoalFunctions):
 
     def is_success(self, achieved_goal, desired_goal, td=None):
         """Landed near the goal: within 0.2 (a pad's half-width) of it."""
-        return (achieved_goal - desired_goal).norm(dim=-1, keepdim=True) <= 0.2
+        return _norm(achieved_goal - desired_goal) <= 0.2
 
 
 class LunarLanderGoal(GoalWrapper):
@@ -403,7 +419,7 @@ class FetchGoals(GoalFunctions):
         return torch.zeros(achieved_goal.shape[:-1] + (1,), dtype=torch.bool)
 
     def is_success(self, achieved_goal, desired_goal, td=None):
-        return (achieved_goal - desired_goal).norm(dim=-1, keepdim=True) < 0.05
+        return _norm(achieved_goal - desired_goal) < 0.05
 
     def __getstate__(self):  # the env handle is rebuilt on demand
         return {"gym_id": self.gym_id, "_env": None}

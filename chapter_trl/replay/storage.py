@@ -33,7 +33,9 @@ def _gather(td: TensorDictBase, index: torch.Tensor, batch_size: torch.Size) -> 
     return TensorDict._new_unsafe(out, batch_size=batch_size, device=td.device)
 
 
-class _FastGet:
+class FastGet:
+    """The gather of sampled indices (a mixin ahead of a TorchRL tensor storage)."""
+
     def get(self, index):
         storage = self._storage
         if (
@@ -52,9 +54,9 @@ class _FastGet:
         return super().get(index)
 
 
-class GatherTensorStorage(_FastGet, LazyTensorStorage):
+class GatherTensorStorage(FastGet, LazyTensorStorage):
     """``LazyTensorStorage`` whose ``get`` of sampled indices gathers leaf by leaf."""
 
 
-class GatherMemmapStorage(_FastGet, LazyMemmapStorage):
+class GatherMemmapStorage(FastGet, LazyMemmapStorage):
     """``LazyMemmapStorage`` whose ``get`` of sampled indices gathers leaf by leaf."""
