@@ -43,6 +43,8 @@ def test_the_short_path_samples_what_torchrls_sample_does(strategy, prioritizati
             ours.update_priority(a["index"], td)
             theirs.update_priority(b["index"], td)
     assert len(calls) == 5
+    for key in ("sample_calls", "samples_returned"):
+        assert ours.stats()[key] == theirs.stats()[key], key
 
 
 def _short_path_taken(rb, monkeypatch) -> bool:

@@ -32,8 +32,9 @@ class ReplayBuffer(TensorDictReplayBuffer):
     sample units, generation tracking, pin-memory and transform hooks, which at DQN CartPole's
     batch of 64 cost ~50 of ~200 us a call (``benchmarks/breakdown.py``'s sample phase: 95-102
     against 76 us a frame, at 0.47 updates a frame). The short path draws from the sampler and
-    gathers from the storage under the same locks and sets the same info entries, so the batch
-    and every RNG draw are TorchRL's; any other call or buffer goes to TorchRL's.
+    gathers from the storage under the same locks, sets the same info entries and counts the
+    call in ``stats()``, so the batch and every RNG draw are TorchRL's; any other call or buffer
+    goes to TorchRL's.
     """
 
     def sample(self, batch_size=None, return_info=False, include_info=None, **kwargs):
@@ -67,6 +68,8 @@ class ReplayBuffer(TensorDictReplayBuffer):
             index, info = self._sampler.sample(self._storage, self._batch_size)
             info["index"] = index
             data = self._storage.get(index)
+        self._increment_counter("_sample_call_count_value", 1)  # what ``stats()`` reports
+        self._increment_counter("_sampled_item_count_value", torch.as_tensor(index).numel())
         if not isinstance(index, int):
             data = self._collate_fn(data)
         data = self._sampler._set_sample_names(data)
