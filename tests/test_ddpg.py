@@ -3,6 +3,7 @@
 import pytest
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictSequential
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from chapter_trl.algos import ddpg
@@ -36,6 +37,40 @@ def test_exploration_noise_only_when_exploring(ddpg_cfg, noise):
         noisy = agent.policy(td.clone())["action"]
     assert torch.equal(greedy, also_greedy)
     assert not torch.equal(greedy, noisy)
+
+
+@pytest.mark.parametrize(
+    "task,sigma", [("Pendulum-v1", 0.1), ("Pendulum-v1", 3.0), ("Pendulum-v1-goal", 0.5)]
+)
+def test_the_lean_gaussian_policy_acts_as_torchrls_sequence(ddpg_cfg, task, sigma):
+    """Same actions bit for bit, same RNG draws, as TensorDictSequential(actor, noise module),
+    while the noise anneals; sigma 3.0 makes the bounds clip most actions (the spec's project)."""
+    agent, env = _agent(
+        ddpg_cfg(
+            f"task={task}",
+            f"exploration.sigma_init={sigma}",
+            "exploration.sigma_end=0.01",
+            "exploration.annealing_frames=20",
+        )
+    )
+    assert isinstance(agent.policy, ddpg.GaussianActorPolicy)
+    theirs = TensorDictSequential(agent.greedy, agent.exploration)
+    assert list(theirs.state_dict()) == list(agent.policy.state_dict())  # checkpoints load alike
+    td = env.reset()
+    clipped = 0
+    for step in range(30):
+        obs = td.clone()
+        obs["observation"] = obs["observation"] * (1 + step)  # varied inputs, some saturating
+        with torch.no_grad():
+            torch.manual_seed(step)
+            ours, ours_next = agent.policy(obs.clone())["action"], torch.rand(())
+            torch.manual_seed(step)
+            ref, ref_next = theirs(obs.clone())["action"], torch.rand(())
+        assert torch.equal(ours, ref), step
+        assert torch.equal(ours_next, ref_next)  # the same draws from the global RNG
+        clipped += int((ref.abs() == 2.0).all())
+        agent.exploration.step(1)
+    assert (clipped > 0) == (sigma > 1)
 
 
 def _batch(env, n=64):

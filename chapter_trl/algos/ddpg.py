@@ -6,8 +6,11 @@ from __future__ import annotations
 from enum import StrEnum
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torchrl.data import Bounded
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import (
     AdditiveGaussianModule,
     OrnsteinUhlenbeckProcessModule,
@@ -25,7 +28,15 @@ from chapter_trl.algos.base import (
     policy_in_dim,
     policy_in_keys,
 )
-from chapter_trl.algos.lean import ForeachSoftUpdate, LeanDDPGLoss, LeanTD3Loss, lean_kwargs
+from chapter_trl.algos.lean import (
+    ForeachSoftUpdate,
+    LeanDDPGLoss,
+    LeanTD3Loss,
+    lean_kwargs,
+    module_layers,
+    run_layers,
+    tanh_action,
+)
 from chapter_trl.config import check_action_kind, require
 
 
@@ -94,6 +105,57 @@ def make_exploration(cfg, env: EnvBase):
     )
 
 
+class GaussianActorPolicy(TensorDictModuleBase):
+    """The exploring policy under Gaussian noise: the actor's action (its MLP, then
+    ``TanhModule``'s map) plus the noise of TorchRL's ``AdditiveGaussianModule`` (whose annealed
+    sigma, mean and std this reads), clamped to the action bounds as the spec's ``project`` does:
+    the same ops and the same ``torch.normal`` draw as ``TensorDictSequential(actor, explore)``.
+
+    Computed on tensors because the collector calls it once per env step, where that sequence
+    costs several times as much at batch 1 (~870 against ~150 us on a core shared with a study;
+    most of it the noise module's spec lookup and projection). The noise is added only where
+    TorchRL's module adds it (exploration type random, or unset).
+    """
+
+    def __init__(self, actor: TensorDictSequential, explore: AdditiveGaussianModule):
+        super().__init__()
+        # registered as TensorDictSequential registers them: the same state_dict keys, so a
+        # checkpoint of either policy loads into the other
+        self.module = torch.nn.ModuleList([actor, explore])
+        net = actor[0]
+        # plain attributes (a tuple is not registered): the parts forward reads
+        self._parts = (net.module, module_layers(net.module), actor[1], explore)
+        self.in_keys, self.out_keys = list(net.in_keys), [explore.action_key]
+        bounds = explore.spec[explore.action_key].space
+        self._bounds = (bounds.low, bounds.high)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        mlp, layers, tanh, explore = self._parts
+        x = mlp.prepare(*(tensordict.get(k) for k in self.in_keys))
+        action = tanh_action(tanh, run_layers(layers, x))
+        if exploration_type() in (ExplorationType.RANDOM, None):
+            x = explore  # AdditiveGaussianModule._add_noise, op for op
+            mean, std = x.mean.expand(action.shape), x.std.expand(action.shape)
+            if not mean.dtype.is_floating_point:
+                mean = mean.to(torch.get_default_dtype())
+            if not std.dtype.is_floating_point:
+                std = std.to(torch.get_default_dtype())
+            action = torch.clamp(action + torch.normal(mean=mean, std=std) * x.sigma, *self._bounds)
+        tensordict.set(self.out_keys[0], action)
+        return tensordict
+
+
+def exploring_policy(actor: TensorDictSequential, explore) -> TensorDictModuleBase:
+    """The collector's policy: ``GaussianActorPolicy`` under Gaussian noise; TorchRL's
+    ``TensorDictSequential(actor, explore)`` under Ornstein-Uhlenbeck noise (whose state lives in
+    the TensorDict) or unbounded actions."""
+    if isinstance(explore, AdditiveGaussianModule) and isinstance(
+        explore.spec[explore.action_key], Bounded
+    ):
+        return GaussianActorPolicy(actor, explore)
+    return TensorDictSequential(actor, explore)
+
+
 def make_loss(cfg, actor, critic, env: EnvBase):
     """Per-sample losses (``reduction="none"``): the agent applies PER weights as the paper does.
     ``loss.lean`` computes the same losses on tensors (chapter_trl.algos.lean)."""
@@ -152,7 +214,7 @@ def make_agent(cfg, env: EnvBase) -> Agent:
     critic_params = loss.qvalue_network_params if cfg.algo == "td3" else loss.value_network_params
     critic_loss = "loss_qvalue" if cfg.algo == "td3" else "loss_value"
     return Agent(
-        policy=TensorDictSequential(actor, explore),
+        policy=exploring_policy(actor, explore),
         greedy=actor,
         loss=loss,
         optimizers={

@@ -20,6 +20,7 @@ checkpoint tests compare resumed and uninterrupted runs).
 
 from __future__ import annotations
 
+import functools
 from enum import StrEnum
 
 import torch
@@ -120,6 +121,22 @@ def run_layers(
         if i < last:
             x = x.relu_()
     return x.to(layers[-1][0].dtype)
+
+
+def tanh_action(tanh: TanhModule, x: torch.Tensor) -> torch.Tensor:
+    """``TanhModule``'s map of its (first) input on a tensor, op for op: tanh, its clamp when
+    set, then the affine map to the action bounds (TorchRL tests ``if self.non_trivial``, a dict
+    of the keys, so the map is applied whenever the module has an output key)."""
+    key = tanh.out_keys[0]
+    key = key if isinstance(key, str) else "_".join(key)
+    x = x.tanh()
+    if tanh.clamp:
+        eps = torch.finfo(x.dtype).resolution
+        x = x.clamp(-1 + eps, 1 - eps)
+    if tanh.non_trivial:
+        low, high = getattr(tanh, f"{key}_low"), getattr(tanh, f"{key}_high")
+        x = low + (high - low) * (x + 1) / 2
+    return x
 
 
 def lean_kwargs(cfg) -> dict:
@@ -244,13 +261,11 @@ class _LeanActorCritic:
             list(critic.in_keys) == [*self._actor_keys, self._action_key],
             "with a critic that reads the actor's inputs, then its action",
         )
-        self._scale = (tanh.non_trivial, tanh.action_low, tanh.action_high)
+        self._tanh_action = functools.partial(tanh_action, tanh)  # not a module: not registered
 
     def _act(self, layers: Layers, td: TensorDictBase) -> torch.Tensor:
         a = run_layers(layers, self._actor_prepare(*_inputs(td, self._actor_keys)), self._low)
-        a = a.tanh()
-        non_trivial, low, high = self._scale
-        return low + (high - low) * (a + 1) / 2 if non_trivial else a
+        return self._tanh_action(a)
 
     def _critic_input(self, td: TensorDictBase, action: torch.Tensor) -> torch.Tensor:
         return self._critic_prepare(*_inputs(td, self._actor_keys), action)
