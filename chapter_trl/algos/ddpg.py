@@ -112,8 +112,8 @@ class GaussianActorPolicy(TensorDictModuleBase):
     the same ops and the same ``torch.normal`` draw as ``TensorDictSequential(actor, explore)``.
 
     Computed on tensors because the collector calls it once per env step, where that sequence
-    costs several times as much at batch 1 (~870 against ~150 us on a core shared with a study;
-    most of it the noise module's spec lookup and projection). The noise is added only where
+    costs almost twice as much at batch 1 (~360 against ~200 us, one core, a study on the other;
+    most of the difference the noise module's spec lookup and projection). The noise is added only where
     TorchRL's module adds it (exploration type random, or unset).
     """
 
