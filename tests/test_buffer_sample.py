@@ -11,6 +11,14 @@ from chapter_trl.replay.buffer import ReplayBuffer
 from tests.test_storage import _data, _equal
 
 
+def _short_path_calls(monkeypatch) -> list:
+    """A list that gets an entry each time a buffer takes the short path."""
+    calls = []
+    plain = ReplayBuffer._plain_sample
+    monkeypatch.setattr(ReplayBuffer, "_plain_sample", lambda rb: calls.append(1) or plain(rb))
+    return calls
+
+
 def _pair(strategy: str, **kwargs):
     """The same buffer twice, filled alike, with generators seeded alike."""
     out = []
@@ -30,9 +38,7 @@ def _pair(strategy: str, **kwargs):
 )
 def test_the_short_path_samples_what_torchrls_sample_does(strategy, prioritization, monkeypatch):
     ours, theirs = _pair(strategy, **({"prioritization": prioritization} if prioritization else {}))
-    calls = []
-    plain = ReplayBuffer._plain_sample
-    monkeypatch.setattr(ReplayBuffer, "_plain_sample", lambda rb: calls.append(1) or plain(rb))
+    calls = _short_path_calls(monkeypatch)
     for step in range(5):
         a = ours.sample()
         b = TensorDictReplayBuffer.sample(theirs)  # TorchRL's whole path
@@ -47,20 +53,12 @@ def test_the_short_path_samples_what_torchrls_sample_does(strategy, prioritizati
         assert ours.stats()[key] == theirs.stats()[key], key
 
 
-def _short_path_taken(rb, monkeypatch) -> bool:
-    calls = []
-    plain = ReplayBuffer._plain_sample
-    monkeypatch.setattr(ReplayBuffer, "_plain_sample", lambda rb: calls.append(1) or plain(rb))
-    rb.sample()
-    return bool(calls)
-
-
 def test_a_transform_an_explicit_batch_size_or_info_takes_torchrls_path(monkeypatch):
     rb, _ = _pair("baseline")
-    assert _short_path_taken(rb, monkeypatch)
-    calls = []
-    plain = ReplayBuffer._plain_sample
-    monkeypatch.setattr(ReplayBuffer, "_plain_sample", lambda rb: calls.append(1) or plain(rb))
+    calls = _short_path_calls(monkeypatch)
+    rb.sample()
+    assert calls  # the plain call takes it
+    calls.clear()
     assert rb.sample(8).batch_size == (8,)
     data, info = rb.sample(return_info=True)
     assert set(info) >= {"index"} and not calls
@@ -68,7 +66,7 @@ def test_a_transform_an_explicit_batch_size_or_info_takes_torchrls_path(monkeypa
     assert "obs" in rb.sample().keys() and not calls
 
 
-def test_her_sample_time_relabelling_takes_its_own_path(monkeypatch):
+def test_her_sample_time_relabelling_takes_its_own_path():
     from chapter_trl.envs.tasks import get_task
 
     rb = make_replay_buffer(

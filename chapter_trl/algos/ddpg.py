@@ -113,8 +113,8 @@ class GaussianActorPolicy(TensorDictModuleBase):
 
     Computed on tensors because the collector calls it once per env step, where that sequence
     costs almost twice as much at batch 1 (~360 against ~200 us, one core, a study on the other;
-    most of the difference the noise module's spec lookup and projection). The noise is added only where
-    TorchRL's module adds it (exploration type random, or unset).
+    most of the difference the noise module's spec lookup and projection). The noise is added
+    only where TorchRL's module adds it (exploration type random, or unset).
     """
 
     def __init__(self, actor: TensorDictSequential, explore: AdditiveGaussianModule):
@@ -134,13 +134,14 @@ class GaussianActorPolicy(TensorDictModuleBase):
         x = mlp.prepare(*(tensordict.get(k) for k in self.in_keys))
         action = tanh_action(tanh, run_layers(layers, x))
         if exploration_type() in (ExplorationType.RANDOM, None):
-            x = explore  # AdditiveGaussianModule._add_noise, op for op
-            mean, std = x.mean.expand(action.shape), x.std.expand(action.shape)
+            # AdditiveGaussianModule._add_noise, op for op
+            mean, std = explore.mean.expand(action.shape), explore.std.expand(action.shape)
             if not mean.dtype.is_floating_point:
                 mean = mean.to(torch.get_default_dtype())
             if not std.dtype.is_floating_point:
                 std = std.to(torch.get_default_dtype())
-            action = torch.clamp(action + torch.normal(mean=mean, std=std) * x.sigma, *self._bounds)
+            noise = torch.normal(mean=mean, std=std)
+            action = torch.clamp(action + noise * explore.sigma, *self._bounds)
         tensordict.set(self.out_keys[0], action)
         return tensordict
 
