@@ -460,3 +460,26 @@ def _fewer_bootstrap_draws(monkeypatch):
 
     monkeypatch.setattr(stats, "BOOTSTRAP_REPS", 200)
     monkeypatch.setattr(plots, "BOOTSTRAP_REPS", 200)
+
+
+@pytest.mark.parametrize("kind", ["continuous", "ties", "identical", "one_run"])
+def test_probability_of_improvement_is_rliables_bit_for_bit(kind):
+    """The report's P(X > Y) (pairs counted at once) against rliable's (scipy's Mann-Whitney U
+    per task), on scores with and without ties, identical columns and single runs."""
+    from rliable import metrics
+
+    from chapter_trl.report.stats import probability_of_improvement
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        nx, ny, tasks = (1, 1, 3) if kind == "one_run" else (*rng.integers(2, 11, 2), 5)
+        x = rng.normal(size=(nx, tasks))
+        y = rng.normal(size=(ny, tasks))
+        if kind == "ties":
+            x, y = rng.integers(0, 3, x.shape) / 2, rng.integers(0, 3, y.shape) / 2
+        if kind == "identical":
+            y = x.copy()
+        ours, theirs = probability_of_improvement(x, y), metrics.probability_of_improvement(x, y)
+        assert ours == theirs and type(ours) is type(theirs)
+    assert probability_of_improvement(np.ones((3, 1)), np.zeros((2, 1))) == 1.0
+    assert probability_of_improvement(np.zeros((3, 1)), np.zeros((2, 1))) == 0.5

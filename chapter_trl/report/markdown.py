@@ -33,6 +33,7 @@ from chapter_trl.report.stats import (
     final_scores,
     matched_pairs,
     normalised_scores,
+    probability_of_improvement,
 )
 from chapter_trl.runlog import atomic_write_text
 from chapter_trl.strategies import STRATEGIES, parse_strategy
@@ -100,15 +101,13 @@ def _effects(usable, runs, scores, finals) -> list[str]:
     """The effect columns for matched ``usable`` pairs (seeds x pairs matrices): P(with >
     without) of the normalised score and of the final score, and the geometric mean ratio of
     steps to the first and to the stable convergence, each [95% stratified bootstrap CI]."""
-    from rliable import metrics
-
     n = min(len(seeds) for *_, seeds in usable)
     out = []
     for values in (scores, finals):
         with_, without = (
             _matched(usable, n, side, lambda c, s, k, v=values: v[(c, s, k)]) for side in (1, 0)
         )
-        out.append(_interval((with_, without), metrics.probability_of_improvement))
+        out.append(_interval((with_, without), probability_of_improvement))
     for unit in ("steps", "stable"):
         with_, without = (
             _matched(usable, n, side, lambda c, s, k, u=unit: runs[(c, s, k)].to_convergence(u)[0])

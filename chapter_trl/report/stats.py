@@ -191,6 +191,25 @@ def _interval(scores, func) -> tuple[float, float, float]:
     return float(np.ravel(point["x"])[0]), float(lo), float(hi)
 
 
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.floating:
+    """rliable's ``metrics.probability_of_improvement``, the same value bit for bit: per task m
+    (column), P(X_m > Y_m) + P(X_m = Y_m) / 2 over all run pairs, averaged over tasks.
+
+    Why not rliable's: it calls scipy's ``mannwhitneyu`` once per task, ~2 ms, and a report's
+    bootstraps call it 2,000 times an interval, which was most of a report's time. Here the
+    Mann-Whitney U of every task is counted over all pairs at once: #greater + #ties / 2, a
+    multiple of 1/2 and exact in floating point, as scipy's rank sum is, and divided once by the
+    same n_x n_y (``tests/test_report.py`` compares the two). Scores with NaN go to rliable's."""
+    x, y = np.asarray(scores_x), np.asarray(scores_y)
+    if np.isnan(x).any() or np.isnan(y).any():
+        from rliable import metrics
+
+        return metrics.probability_of_improvement(x, y)
+    pairs_x, pairs_y = x[:, None, :], y[None, :, :]
+    u = (pairs_x > pairs_y).sum((0, 1)) + 0.5 * (pairs_x == pairs_y).sum((0, 1))
+    return np.mean(u / (x.shape[0] * y.shape[0]))
+
+
 def _matched(usable, n: int, side: int, value) -> np.ndarray:
     """seeds x matched cells of ``value(cell, strategy, seed)``; side 0 = without, 1 = with."""
     return np.array(
