@@ -15,6 +15,8 @@ Layout of a study folder::
 
 from __future__ import annotations
 
+import copy
+import functools
 import hashlib
 import json
 import multiprocessing
@@ -122,11 +124,14 @@ OmegaConf.register_new_resolver("study_sweep", sweep_value, replace=True)
 
 
 def run_config(study: DictConfig, cell: Cell, strategy: str, seed: int) -> DictConfig:
-    """The recipe config of one job, with its run folder under ``<study.dir>/runs``."""
-    cfg = load_config(
-        cell.recipe,
-        [f"task={cell.task}", f"replay.strategy={strategy}", f"seed={seed}", *cell.overrides],
-    )
+    """The recipe config of one job, with its run folder under ``<study.dir>/runs``: what
+    ``load_config(recipe, [task, strategy, seed=<seed>, *cell overrides])`` composes."""
+    overrides = (f"task={cell.task}", f"replay.strategy={strategy}", *cell.overrides)
+    if any(o.split("=", 1)[0].lstrip("+~") == "seed" for o in cell.overrides):
+        cfg = load_config(cell.recipe, [*overrides[:2], f"seed={seed}", *overrides[2:]])
+    else:  # the seed is set on a copy of the seedless config, composed once a process
+        cfg = copy.deepcopy(_seedless_config(cell.recipe, overrides))
+        cfg.seed = seed
     cfg.run_dir = str(
         Path(study.dir) / "runs" / f"{cell.name}-{strategy}-s{seed}-{config_hash(cfg)}"
     )
@@ -134,6 +139,17 @@ def run_config(study: DictConfig, cell: Cell, strategy: str, seed: int) -> DictC
     cfg.logger.wandb.group = f"{study.name}/{cell.name}/{strategy}"
     cfg.logger.wandb.tags = [str(study.name), cell.task, strategy]
     return cfg
+
+
+@functools.cache
+def _seedless_config(recipe: str, overrides: tuple[str, ...]) -> DictConfig:
+    """A job's config before its seed, composed once per process and (recipe, task, strategy,
+    overrides). Why: a compose costs ~0.3-0.6 s here and every start of a study walks all its
+    jobs, finished ones included (their names need the config's hash), which took minutes for
+    study=paper; no config value derives from ``seed``, so setting it on a copy gives what a
+    ``seed=`` override gives (``tests/test_study.py`` compares the two). A cell that overrides
+    ``seed`` itself is composed per job (its override wins over the sweep's, as before)."""
+    return load_config(recipe, list(overrides))
 
 
 def finished(run_dir: Path) -> bool:

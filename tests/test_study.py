@@ -3,6 +3,7 @@ interrupted ones resumed, and the shipped studies sweep exactly their cells."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import os
@@ -65,6 +66,29 @@ def test_shipped_study_sweeps_its_cells_and_every_run_validates(name):
             assert run.checkpoint.keep_final is False and run.stop_on_convergence is False
             names.add(Path(run.run_dir).name)
     assert len(names) == sum(len(c.strategies) for c in study_cells.values())
+
+
+@pytest.mark.parametrize("cell", ["CartPole-v1", "BitFlip-20", "Pendulum-v1-goal"])
+def test_a_jobs_config_is_what_composing_it_with_its_seed_gives(cell):
+    """run_config composes a cell's config once and sets each job's seed on a copy: the same
+    config, key for key, and so the same run name, as composing with ``seed=N``."""
+    study = study_config("paper").study
+    c = cells(study)[cell]
+    for strategy in c.strategies[:2]:
+        for seed in (0, 3, 7):
+            ours = run_config(study, c, strategy, seed)
+            composed = load_config(
+                c.recipe,
+                [f"task={c.task}", f"replay.strategy={strategy}", f"seed={seed}", *c.overrides],
+            )
+            assert ours.seed == seed
+            assert config_hash(ours) == config_hash(composed)
+            ours.run_dir, ours.resume = composed.run_dir, composed.resume  # run_config's own
+            ours.logger.wandb = composed.logger.wandb
+            assert OmegaConf.to_yaml(ours) == OmegaConf.to_yaml(composed)
+    # a cell that sets the seed itself keeps it (its override wins over the sweep's)
+    pinned = dataclasses.replace(c, overrides=(*c.overrides, "seed=42"))
+    assert run_config(study, pinned, c.strategies[0], 3).seed == 42
 
 
 def test_paper_study_cells_and_budgets():
