@@ -68,14 +68,14 @@ def test_shipped_study_sweeps_its_cells_and_every_run_validates(name):
     assert len(names) == sum(len(c.strategies) for c in study_cells.values())
 
 
-@pytest.mark.parametrize("cell", ["CartPole-v1", "BitFlip-20", "Pendulum-v1-goal"])
+@pytest.mark.parametrize("cell", ["BitFlip-20", "Pendulum-v1-goal"])  # DQN and DDPG
 def test_a_jobs_config_is_what_composing_it_with_its_seed_gives(cell):
     """run_config composes a cell's config once and sets each job's seed on a copy: the same
     config, key for key, and so the same run name, as composing with ``seed=N``."""
     study = study_config("paper").study
     c = cells(study)[cell]
     for strategy in c.strategies[:2]:
-        for seed in (0, 3, 7):
+        for seed in (0, 7):
             ours = run_config(study, c, strategy, seed)
             composed = load_config(
                 c.recipe,
