@@ -8,9 +8,11 @@ Runs ``chapter_trl.loop.train`` on the throughput benchmark's settings (benchmar
 with perf_counter timers wrapped around the components' methods (the loop itself is untouched):
 collect (env steps and the exploring policy), policy (the policy's share of collect), extend,
 sample, loss forward, backward (with gradient clipping), optimizer, target update, priority
-update, logging, evaluation. Per-frame microseconds, and the share of the run's wall time; what no
-timer covers is the loop's own bookkeeping. Timers cost ~1 us a call, so the wall time is within
-a few percent of an untimed run's. The last line is one JSON object with every figure.
+update, logging, evaluation. Per-frame microseconds, and the share of the loop's wall time (the
+run's ``wall_time_s``, what benchmarks/throughput.py counts; ``train()``'s set-up and finish are
+printed apart); what no timer covers is the loop's own bookkeeping. Timers cost ~1 us a call, so
+the wall time is within a few percent of an untimed run's. The last line is one JSON object with
+every figure.
 """
 
 from __future__ import annotations
@@ -120,18 +122,22 @@ def breakdown(name: str, frames: int, extra: list[str]) -> dict:
         summary = loop.train(cfg, make_agent)
         wall = time.perf_counter() - start
     n = summary["frames"]
+    # the loop's own time, as benchmarks/throughput.py counts it: train()'s set-up (buffer,
+    # agent, logger) and its end (plot, summary) are reported apart, not spread over the frames
+    loop_wall = summary.get("wall_time_s", wall)
     us = {p: timers.seconds[p] / n * 1e6 for p in PHASES if p in timers.seconds}
     covered = sum(v for p, v in us.items() if p != "policy")  # policy is inside collect
     if "collect" not in us:  # a loop without EnvCollector: collection is what is left
-        us["collect (remainder)"] = wall / n * 1e6 - covered
+        us["collect (remainder)"] = loop_wall / n * 1e6 - covered
     else:
-        us["loop bookkeeping"] = wall / n * 1e6 - covered
+        us["loop bookkeeping"] = loop_wall / n * 1e6 - covered
     return {
         "run": name,
         "frames": n,
         "updates": summary["updates"],
-        "wall_s": wall,
-        "fps": n / wall,
+        "wall_s": loop_wall,
+        "setup_and_finish_s": wall - loop_wall,
+        "fps": n / loop_wall,
         "us_per_frame": us,
     }
 
@@ -153,6 +159,7 @@ def main() -> None:
         for phase, v in r["us_per_frame"].items():
             print(f"| {phase} | {v:.1f} | {v / total:.0%} |")
         print(f"| **total** | **{total:.1f}** | 100% |")
+        print(f"(train()'s set-up and finish, outside the loop: {r['setup_and_finish_s']:.1f} s)")
     print(json.dumps({"breakdown": results}))
 
 
