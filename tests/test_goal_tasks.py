@@ -93,6 +93,42 @@ def test_goal_tasks_give_the_original_reward_at_the_eval_goal(name, original, kw
                 break
 
 
+@pytest.mark.parametrize("continuous", [False, True], ids=["discrete", "continuous"])
+def test_lunarlander_goal_step_reward_is_its_goal_functions_bit_for_bit(continuous):
+    """The env's step keeps the last step's shaping instead of computing it again: its reward
+    must still be what the goal functions (HER's relabelling) give for the same transition."""
+    import gymnasium as gym
+
+    from chapter_trl.envs import make_gym_env
+    from chapter_trl.envs.goals import _one
+
+    name = "LunarLanderContinuous-v3-goal" if continuous else "LunarLander-v3-goal"
+    goal_env = make_gym_env(get_task(name))
+    plain = gym.make("LunarLander-v3", continuous=continuous)
+    goals, rng, terminals = get_task(name).goal_functions, np.random.default_rng(1), 0
+    for episode in range(4):
+        goal_env.reset(seed=episode)
+        prev, _ = plain.reset(seed=episode)
+        plain.action_space.seed(episode)
+        for _ in range(400):
+            a = plain.action_space.sample() if continuous else int(rng.integers(4))
+            obs, r, term, trunc, _ = goal_env.step(a)
+            nxt, pr, pterm, _, _ = plain.step(a)
+            fields = {
+                "observation": prev,
+                "action": np.asarray(a, dtype=np.float32),
+                ("next", "observation"): nxt,
+                ("next", "terminated"): np.array([pterm]),
+                ("next", "reward"): np.array([pr]),
+            }
+            assert r == _one(goals.compute_reward, nxt[:2], np.zeros(2, np.float32), fields)
+            prev = nxt
+            if term or trunc:
+                terminals += term
+                break
+    assert terminals > 0  # the terminal branch (the env's own reward) is checked too
+
+
 def test_her_on_a_task_without_goals_is_refused(dqn_cfg, tmp_path):
     with pytest.raises(
         ValueError,

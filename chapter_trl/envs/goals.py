@@ -320,9 +320,15 @@ class LunarLanderGoals(GoalFunctions):
 
     def compute_reward(self, achieved_goal, desired_goal, td=None):
         goal = desired_goal.float()
-        shaped = self.shaping(td["next", "observation"], goal) - self.shaping(
-            td["observation"], goal
+        return self.reward_from_shaping(
+            self.shaping(td["next", "observation"], goal), self.shaping(td["observation"], goal), td
         )
+
+    def reward_from_shaping(self, shaped_next, shaped_prev, td):
+        """``compute_reward`` from the two shaping values. The env's step passes the previous
+        step's ``shaped_next`` as ``shaped_prev`` (the same observation and goal, so the same
+        value) instead of computing it again: a third of its reward's ops."""
+        shaped = shaped_next - shaped_prev
         shaped = shaped - self.fuel(td["action"]).reshape(shaped.shape)
         terminal = td["next", "terminated"].reshape(shaped.shape)
         return torch.where(terminal, td["next", "reward"].reshape(shaped.shape), shaped)
@@ -351,7 +357,7 @@ class LunarLanderGoal(GoalWrapper):
         return obs[:2].copy()
 
     def _on_reset(self, obs) -> None:
-        self._prev = obs
+        self._prev, self._prev_shaping = obs, None
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -363,9 +369,19 @@ class LunarLanderGoal(GoalWrapper):
             ("next", "reward"): np.array([reward]),
         }
         self._prev = obs
-        reward = _one(self.goals.compute_reward, obs[:2], self.goal, fields)
+        reward = _one(self._step_reward, obs[:2], self.goal, fields)
         success = terminated and bool(_one(self.goals.is_success, obs[:2], self.goal))
         return self._obs(obs), reward, terminated, truncated, {**info, "is_success": success}
+
+    def _step_reward(self, achieved_goal, desired_goal, td):
+        """``goals.compute_reward`` of this step, its pre-step shaping kept from the last step."""
+        goal = desired_goal.float()
+        if self._prev_shaping is None:  # the episode's first step
+            self._prev_shaping = self.goals.shaping(td["observation"], goal)
+        shaped = self.goals.shaping(td["next", "observation"], goal)
+        reward = self.goals.reward_from_shaping(shaped, self._prev_shaping, td)
+        self._prev_shaping = shaped
+        return reward
 
 
 def make_lunarlander_goal(**kwargs) -> gym.Env:
