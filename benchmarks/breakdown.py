@@ -124,7 +124,7 @@ def breakdown(name: str, frames: int, extra: list[str]) -> dict:
     n = summary["frames"]
     # the loop's own time, as benchmarks/throughput.py counts it: train()'s set-up (buffer,
     # agent, logger) and its end (plot, summary) are reported apart, not spread over the frames
-    loop_wall = summary.get("wall_time_s", wall)
+    loop_wall = summary["wall_time_s"]
     us = {p: timers.seconds[p] / n * 1e6 for p in PHASES if p in timers.seconds}
     covered = sum(v for p, v in us.items() if p != "policy")  # policy is inside collect
     if "collect" not in us:  # a loop without EnvCollector: collection is what is left

@@ -11,10 +11,7 @@ from chapter_trl.envs.tasks import get_task
 
 def _agent(dqn_cfg, eps):
     env = make_env(get_task("CartPole-v1"), seed=0)
-    agent = dqn.make_agent(
-        dqn_cfg(f"exploration.eps_init={eps}", f"exploration.eps_end={eps}"), env
-    )
-    return agent
+    return dqn.make_agent(dqn_cfg(f"exploration.eps_init={eps}", f"exploration.eps_end={eps}"), env)
 
 
 @pytest.mark.parametrize("n_envs", [1, 4])

@@ -93,13 +93,14 @@ class EpsilonGreedyQPolicy(TensorDictModuleBase):
         x = self.mlp.prepare(*(tensordict.get(k) for k in self.in_keys))
         # the coin is drawn before the greedy action is computed (which draws nothing), so when
         # every env explores the network is not run, as SB3's DQN does; the same draws either way
-        explore = torch.rand(x.shape[:-1], device=x.device) < self.explore.eps
+        shape = x.shape[:-1]
+        explore = torch.rand(shape, device=x.device) < self.explore.eps
         if bool(explore.all()):
-            action = torch.randint(self.n_actions, x.shape[:-1], device=x.device)
+            action = torch.randint(self.n_actions, shape, device=x.device)
         else:
             action = run_layers(self.layers, x).argmax(-1)
             if explore.any():
-                uniform = torch.randint(self.n_actions, action.shape, device=action.device)
+                uniform = torch.randint(self.n_actions, shape, device=x.device)
                 action = torch.where(explore, uniform, action)
         tensordict.set("action", action)
         return tensordict
