@@ -407,6 +407,60 @@ def test_per_cell_effects_name_the_cell_where_a_technique_hurts(tmp_path):
     assert "Where the technique hurts" in text and "C on B" in text
 
 
+def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(tmp_path):
+    """``main`` (cells A, B; 5 seeds), ``extra`` (cell D; 3 seeds, as study=paper_continuous
+    beside study=paper) and a capacity sweep (E at two capacities) in one report: Table 1 and the
+    aggregates are over A, B and D, per study at its own seeds and together at the 3 all have;
+    the sweep's cells get their buffer-size section and per-cell rows, not Table 1 columns."""
+    main, extra, sweep = (tmp_path / name for name in ("main", "extra", "sweep"))
+    for root in (main, extra, sweep):
+        root.mkdir()
+    _two_cell_design(main, "main")
+    cell = {"recipe": "dqn", "strategies": ["baseline", "c"], "overrides": []}
+    OmegaConf.save(
+        OmegaConf.create({"name": "extra", "cells": {"D": {**cell, "task": "D", "seeds": 3}}}),
+        extra / "study.yaml",
+    )
+    caps = {
+        f"E-cap{c}": {**cell, "task": "E", "seeds": 3, "overrides": [f"replay.capacity={c}"]}
+        for c in (10, 100)
+    }
+    OmegaConf.save(OmegaConf.create({"name": "sweep", "cells": caps}), sweep / "study.yaml")
+    fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 1.0)]
+    for root, cells, seeds in ((main, "AB", 5), (extra, ["D"], 3), (sweep, list(caps), 3)):
+        for cell_name in cells:
+            for seed in range(seeds):
+                jitter = [(f + seed, v) for f, v in fast]
+                write_run(root, cell_name, "c", seed, converged_at=200 + seed, eval_curve=jitter)
+                write_run(root, cell_name, "baseline", seed, converged_at=800, eval_curve=slow)
+
+    from chapter_trl.report import main as report_cli
+
+    report_cli([str(main), "--no-seed-table", "--with", str(extra), "--with", str(sweep)])
+    text = (main / "report.md").read_text()
+    assert text.startswith("# Study `main` with `extra` with `sweep`")
+    assert f"--with {extra} --with {sweep}`" in text
+    assert "`python recipes/study.py study=extra`" in text
+    assert text.count("| strategy | A | B | D |") == 3  # episodes, steps, stable steps
+    groups = {}
+    for block in text.split("### Over matched cells: ")[1:]:
+        title, body = block.split("\n", 1)
+        groups[title] = next(line for line in body.splitlines() if line.startswith("| C |"))
+    assert groups["study `main`"].startswith("| C | 2 | 5 | 1.00")
+    assert groups["study `extra`"].startswith("| C | 1 | 3 | 1.00")
+    assert groups["studies `main`, `extra` together"].startswith("| C | 3 | 3 | 1.00")
+    assert "study `sweep`" not in groups  # a sweep is not aggregated
+    assert "| C | E-cap10 | `baseline` -> `c` | 3 |" in text
+    assert "## Buffer size" in text and "capacity 100" in text
+    assert "### IQM of the normalised score: all cells, strategies without H, study `extra`" in text
+
+    clash = tmp_path / "clash"
+    clash.mkdir()
+    _two_cell_design(clash, "clash")
+    with pytest.raises(ValueError, match="cell 'A' is in both study 'main' and study 'clash'"):
+        write_report(main, seed_table=None, also=(clash,))
+
+
 def test_resolution_table_flags_a_coarse_eval_grid_and_tests_strategies_differ(tmp_path):
     """Cell A's evals every 400 steps against convergence spread over 100-900: coarse; its two
     strategies converge apart (Kruskal-Wallis p small). Cell B: fine grid, strategies alike."""

@@ -1,5 +1,9 @@
 """``python -m chapter_trl.report <study folder>``: ``report.md`` and its figures, from run folders.
 
+``--with <another study folder>`` (repeatable) puts further studies' cells in the same report
+(``io.join_studies``; ``markdown.compared_cells`` and ``study_groups`` say which cells each part
+covers).
+
 Everything in the report is read from what the study wrote: ``study.yaml`` (the cells it expects)
 and each run folder's ``config.yaml``, ``summary.json`` and logged scalars. Nothing is re-run, so
 a study still under way reports what has finished and lists the rest as missing.
@@ -41,6 +45,17 @@ def main(argv=None) -> None:
     parser.add_argument("study_dir", type=Path, help="a study folder (study.dir)")
     parser.add_argument("--no-seed-table", action="store_true", help="leave the seed paper out")
     parser.add_argument("--bitflip", type=Path, help="benchmarks/bitflip.py's results: Figure 1")
+    parser.add_argument(
+        "--with",
+        dest="also",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="STUDY_DIR",
+        help="another study folder whose cells the report shows too (repeatable); the report "
+        "is written in the first",
+    )
     args = parser.parse_args(argv)
-    path = write_report(args.study_dir, None if args.no_seed_table else SEED_TABLE, args.bitflip)
+    seed_table = None if args.no_seed_table else SEED_TABLE
+    path = write_report(args.study_dir, seed_table, args.bitflip, tuple(args.also))
     print(path)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -69,9 +69,25 @@ class Run:
 class Design:
     name: str
     cells: dict[str, dict]  # name -> recipe, task, strategies, seeds, overrides
+    # a report over several studies (``join_studies``): the study each cell comes from
+    study_of: dict[str, str] = field(default_factory=dict)
 
     def applies(self, cell: str, strategy: str) -> bool:
         return strategy in self.cells[cell]["strategies"]
+
+    def studies(self) -> list[str]:
+        """The studies the cells come from, in the order they were joined."""
+        return list(dict.fromkeys(self.study_of.get(c, self.name) for c in self.cells))
+
+    def subset(self, cells) -> Design:
+        """The same design over ``cells`` only (in this design's order)."""
+        wanted = set(cells)
+        keep = [c for c in self.cells if c in wanted]
+        return Design(
+            self.name,
+            {c: self.cells[c] for c in keep},
+            {c: self.study_of[c] for c in keep if c in self.study_of},
+        )
 
 
 def read_scalar(folder: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -154,6 +170,32 @@ def load_runs(study_dir: Path, design: Design) -> tuple[dict[tuple[str, str, int
                 continue
         runs[key] = load_run(folder, *key)
     return runs, notes
+
+
+def join_studies(study_dirs) -> tuple[Design, dict, list[str]]:
+    """One design and one set of runs over several study folders (a report that shows, say,
+    ``study=paper`` and ``study=paper_continuous`` together): the cells of each, in order, named
+    after the first study; every folder's runs read under its own study's design. Two studies
+    with a cell of the same name are refused: their runs could not be told apart."""
+    cells: dict[str, dict] = {}
+    study_of: dict[str, str] = {}
+    runs: dict = {}
+    notes: list[str] = []
+    names = []
+    for study_dir in study_dirs:
+        design = load_design(Path(study_dir))
+        names.append(design.name)
+        for cell, spec in design.cells.items():
+            if cell in cells:
+                raise ValueError(
+                    f"cell {cell!r} is in both study {study_of[cell]!r} and study "
+                    f"{design.name!r}: a joined report needs cells of distinct names"
+                )
+            cells[cell], study_of[cell] = spec, design.name
+        found, why = load_runs(Path(study_dir), design)
+        runs.update(found)
+        notes += why
+    return Design(names[0], cells, study_of if len(names) > 1 else {}), runs, notes
 
 
 def read_seed_table(path: Path = SEED_TABLE) -> dict[str, dict[str, str]]:

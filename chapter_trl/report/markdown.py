@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +14,7 @@ from chapter_trl.report.io import (
     FINAL_FRACTION,
     SEED_TABLE,
     Design,
-    load_design,
-    load_runs,
+    join_studies,
     missing_runs,
     read_seed_table,
 )
@@ -207,9 +207,10 @@ def cell_effects(design: Design, runs, scores, finals) -> tuple[str, list[str]]:
     return "\n".join(lines), harms
 
 
-def aggregate(design: Design, runs, scores, fig_dir: Path) -> str:
+def aggregate(design: Design, runs, scores, fig_dir: Path, group: str = "") -> str:
     """IQM of the normalised score with stratified-bootstrap CIs, and performance profiles, over
-    two groups of cells: those where all 8 strategies apply, and all cells for the 4 without H."""
+    two groups of cells: those where all 8 strategies apply, and all cells for the 4 without H.
+    ``group`` names the cells' group in a report over several studies (``study_groups``)."""
     from rliable import metrics
 
     groups = [
@@ -235,7 +236,7 @@ def aggregate(design: Design, runs, scores, fig_dir: Path) -> str:
                 score_dict[strategy] = np.array(
                     [[scores[(c, strategy, s)] for c in group_cells] for s in seeds]
                 )
-        out += [f"### IQM of the normalised score: {title}", ""]
+        out += [f"### IQM of the normalised score: {title}" + (f", {group}" if group else ""), ""]
         out.append(f"Cells: {', '.join(group_cells) or 'none'}.")
         if not score_dict:
             out += ["Not enough runs yet (each strategy needs 2+ seeds in every cell).", ""]
@@ -252,22 +253,53 @@ def aggregate(design: Design, runs, scores, fig_dir: Path) -> str:
             out.append(
                 f"Left out (fewer than 2 seeds finished in every cell): {', '.join(missing)}."
             )
-        path = _plot_profiles(score_dict, fig_dir / f"profiles_{len(strategies)}.png", title)
+        tag = re.sub(r"[^0-9A-Za-z]+", "_", group).strip("_")
+        name = f"profiles_{tag + '_' if tag else ''}{len(strategies)}.png"
+        path = _plot_profiles(score_dict, fig_dir / name, title + (f", {group}" if group else ""))
         out.append("")
         out.append(f"![performance profiles]({path.parent.name}/{path.name})")
         out.append("")
     return "\n".join(out)
 
 
-def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
-    """Cells of one task that differ in ``replay.capacity``: steps to convergence and normalised
-    score against the capacity, one line a strategy (the CER paper's buffer-size figure)."""
+def capacity_cells(design: Design) -> dict[str, list[tuple[int, str]]]:
+    """{task: [(capacity, cell), ...]} for the tasks whose cells differ in ``replay.capacity``
+    (a capacity sweep, as ``study=buffer_size`` runs), capacities ascending."""
     by_task: dict[str, list[tuple[int, str]]] = {}
     for cell, spec in design.cells.items():
         caps = [o.split("=", 1)[1] for o in spec["overrides"] if o.startswith("replay.capacity=")]
         if caps:
             by_task.setdefault(spec["task"], []).append((int(float(caps[-1])), cell))
-    by_task = {t: sorted(v) for t, v in by_task.items() if len(v) > 1}
+    return {t: sorted(v) for t, v in by_task.items() if len(v) > 1}
+
+
+def compared_cells(design: Design) -> Design:
+    """The cells that compare strategies on a task, which Table 1 and the aggregates are over:
+    every cell but those of a capacity sweep (shown by capacity in their own section), unless the
+    report has nothing else (``study=buffer_size`` on its own)."""
+    sweep = {cell for caps in capacity_cells(design).values() for _, cell in caps}
+    rest = [c for c in design.cells if c not in sweep]
+    return design.subset(rest) if rest else design
+
+
+def study_groups(design: Design) -> list[tuple[str, Design]]:
+    """(title, design) of each group an aggregate is made over: the one study, or, in a report
+    over several, each study's cells (their own seed counts) and then all of them together (at
+    the seeds every cell has)."""
+    names = design.studies()
+    if len(names) == 1:
+        return [("", design)]
+    groups = [
+        (f"study `{name}`", design.subset(c for c in design.cells if design.study_of[c] == name))
+        for name in names
+    ]
+    return [*groups, (f"studies {', '.join(f'`{n}`' for n in names)} together", design)]
+
+
+def capacity_sweep(design: Design, runs, scores, fig_dir: Path) -> str:
+    """Cells of one task that differ in ``replay.capacity``: steps to convergence and normalised
+    score against the capacity, one line a strategy (the CER paper's buffer-size figure)."""
+    by_task = capacity_cells(design)
     if not by_task:
         return ""
     plt = pyplot()
@@ -445,8 +477,14 @@ def weights_section(design: Design, runs, fig_dir: Path) -> list[str]:
 
 
 def technique_section(design: Design, runs, scores, finals) -> list[str]:
-    """Each technique's effect over matched cells, then in each cell, naming where it hurts."""
+    """Each technique's effect over matched cells (of each group, ``study_groups``, of the
+    compared cells), then in each cell, naming where it hurts."""
     per_cell, harms = cell_effects(design, runs, scores, finals)
+    overall = []
+    for title, group in study_groups(compared_cells(design)):
+        if title:
+            overall += [f"### Over matched cells: {title}", ""]
+        overall += [technique_effects(group, runs, scores, finals), ""]
     return [
         "## Per technique",
         "",
@@ -457,8 +495,7 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
         "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with 5-10 seeds a "
         "cell, a percentile bootstrap covers less than its nominal level.",
         "",
-        technique_effects(design, runs, scores, finals),
-        "",
+        *overall,
         "### Per cell",
         "",
         "Each technique in each cell where both strategies ran (a pair of strategies that differ "
@@ -478,12 +515,18 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
 
 
 def write_report(
-    study_dir: Path, seed_table: Path | None = SEED_TABLE, bitflip: Path | None = None
+    study_dir: Path,
+    seed_table: Path | None = SEED_TABLE,
+    bitflip: Path | None = None,
+    also: tuple[Path, ...] = (),
 ) -> Path:
-    """Write ``<study_dir>/report.md`` and ``<study_dir>/figures/``; returns the report's path."""
+    """Write ``<study_dir>/report.md`` and ``<study_dir>/figures/``; returns the report's path.
+    ``also``: further study folders whose cells the report shows beside ``study_dir``'s
+    (``join_studies``)."""
     study_dir = Path(study_dir)
-    design = load_design(study_dir)
-    runs, notes = load_runs(study_dir, design)
+    dirs = [study_dir, *map(Path, also)]
+    design, runs, notes = join_studies(dirs)
+    compared = compared_cells(design)
     fig_dir = study_dir / "figures"
     fig_dir.mkdir(exist_ok=True)
     seeds = seed_table and read_seed_table(seed_table)
@@ -491,16 +534,21 @@ def write_report(
     finals = final_scores(runs, randoms)
     expected = sum(len(s["strategies"]) * s["seeds"] for s in design.cells.values())
     missing = missing_runs(design, runs)
+    names = design.studies()
     parts = [
-        f"# Study `{design.name}`",
+        f"# Study `{design.name}`" + "".join(f" with `{n}`" for n in names[1:]),
         "",
         f"Made by `python -m chapter_trl.report {study_dir}"
+        + "".join(f" --with {d}" for d in dirs[1:])
         + (f" --bitflip {bitflip}" if bitflip is not None else "")
         + "` from the run folders under "
-        f"`{study_dir}/runs` ({len(runs)} of {expected} runs finished). Run or complete the "
-        f"study with `python recipes/study.py study={design.name}`.",
+        + ", ".join(f"`{d}/runs`" for d in dirs)
+        + f" ({len(runs)} of {expected} runs finished). Run or complete the "
+        + ("study with " if len(names) == 1 else "studies with ")
+        + ", ".join(f"`python recipes/study.py study={n}`" for n in names)
+        + ".",
         "",
-        *convergence_section(design, runs, seeds),
+        *convergence_section(compared, runs, seeds),
         "## Learning curves",
         "",
     ]
@@ -529,9 +577,9 @@ def write_report(
         *technique_section(design, runs, scores, finals),
         "## Across tasks",
         "",
-        aggregate(design, runs, scores, fig_dir),
-        "",
     ]
+    for title, group in study_groups(compared):
+        parts += [aggregate(group, runs, scores, fig_dir, title), ""]
     sweep = capacity_sweep(design, runs, scores, fig_dir)
     if sweep:
         parts += [sweep, ""]
