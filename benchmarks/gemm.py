@@ -98,6 +98,11 @@ def worker(lib: str, seconds: float, core: int | None = None, narrow: bool = Fal
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         us = wall / n_calls * 1e6
         out[name] = {"us": us, "gflops": 2 * m * k * n / us / 1e3, "cpu_per_wall": cpu / wall}
+    if lib == "numpy":  # which of OpenBLAS's kernel sets ran (CPUID's, or OPENBLAS_CORETYPE's)
+        sys.path.insert(0, str(ROOT))
+        from chapter_trl.algos import openblas
+
+        out["openblas_core"] = openblas.core_name()
     return out
 
 
@@ -126,6 +131,7 @@ def main() -> None:
 
     shapes = NARROW_SHAPES if args.narrow else SHAPES
     rounds: dict[str, list[dict]] = {lib: [] for lib in args.libs}
+    openblas_core = None  # numpy's OpenBLAS kernels, as its worker found them
     for rnd in range(args.rounds):
         for lib in args.libs:
             proc = subprocess.run(
@@ -139,6 +145,7 @@ def main() -> None:
             if proc.returncode:
                 sys.exit(f"{lib} failed:\n{proc.stderr[-2000:]}")
             row = json.loads(proc.stdout.strip().splitlines()[-1])
+            openblas_core = row.pop("openblas_core", openblas_core)
             rounds[lib].append(row)
             cells = "  ".join(
                 f"{s} {v['us']:.0f} us ({v['gflops']:.0f} GFLOP/s, "
@@ -163,7 +170,10 @@ def main() -> None:
     for name, *_ in shapes:
         cells = [f"{f[name]['us']:.0f} ({f[name]['gflops']:.0f})" for f in figures.values()]
         print(f"| {name} | " + " | ".join(cells) + " |")
+    if openblas_core:
+        print(f"numpy's OpenBLAS ran its {openblas_core} kernels")
     row = {"gemm": figures, "narrow": args.narrow, "isa": args.isa, "core": args.core}
+    row["openblas_core"] = openblas_core
     print(json.dumps(row | {"cpu": cpu_info()}))
 
 
