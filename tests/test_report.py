@@ -210,12 +210,14 @@ def test_technique_effect_on_matched_cells(study):
     row = next(line for line in text.splitlines() if line.startswith("| C |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[1] == "3"  # A baseline->c, B baseline->c, B h->ch
-    assert cells[2] == "2"  # seeds matched in all (B ch has 2)
-    # A: c's curves lie above baseline's in both matched seeds (P = 1); B's are equal (0.5 each)
-    assert cells[3].startswith(f"{(1 + 0.5 + 0.5) / 3:.2f} [")
-    # steps: A 50/100 and 70/300, B 1 four times: geometric mean over the 6 pairs
-    ratio = math.exp((math.log(50 / 100) + math.log(70 / 300)) / 6)
-    assert cells[5].startswith(f"{ratio:.2f} [")
+    assert cells[2] == "2-3"  # each pair with all its matched seeds (B ch has 2, the rest 3)
+    # A: c's curves of seeds 0 and 1 lie above every baseline curve, seed 2's (flat at 0.5, never
+    # converging) below: P = 6/9; B's are all equal (0.5 each)
+    assert cells[3].startswith(f"{(6 / 9 + 0.5 + 0.5) / 3:.2f} [")
+    # steps: A's c 50, 70 and the budget against 100, 300, 200 (the ratio of geometric means);
+    # B's the same with and without: the mean over the 3 pairs of the log ratios
+    log_a = np.mean(np.log([50, 70, BUDGET])) - np.mean(np.log([100, 300, 200]))
+    assert cells[5].startswith(f"{math.exp(log_a / 3):.2f} [")
 
 
 def test_report_file_lists_missing_and_shows_the_seed_paper(study):
@@ -410,7 +412,7 @@ def test_per_cell_effects_name_the_cell_where_a_technique_hurts(tmp_path):
 def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(tmp_path):
     """``main`` (cells A, B; 5 seeds), ``extra`` (cell D; 3 seeds, as study=paper_continuous
     beside study=paper) and a capacity sweep (E at two capacities) in one report: Table 1 and the
-    aggregates are over A, B and D, per study at its own seeds and together at the 3 all have;
+    aggregates are over A, B and D, per study and together, each cell with all its seeds;
     the sweep's cells get their buffer-size section and per-cell rows, not Table 1 columns."""
     main, extra, sweep = (tmp_path / name for name in ("main", "extra", "sweep"))
     for root in (main, extra, sweep):
@@ -448,7 +450,7 @@ def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(t
         groups[title] = next(line for line in body.splitlines() if line.startswith("| C |"))
     assert groups["study `main`"].startswith("| C | 2 | 5 | 1.00")
     assert groups["study `extra`"].startswith("| C | 1 | 3 | 1.00")
-    assert groups["studies `main`, `extra` together"].startswith("| C | 3 | 3 | 1.00")
+    assert groups["studies `main`, `extra` together"].startswith("| C | 3 | 3-5 | 1.00")
     assert "study `sweep`" not in groups  # a sweep is not aggregated
     assert "| C | E-cap10 | `baseline` -> `c` | 3 |" in text
     assert "## Buffer size" in text and "capacity 100" in text
@@ -459,6 +461,61 @@ def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(t
     _two_cell_design(clash, "clash")
     with pytest.raises(ValueError, match="cell 'A' is in both study 'main' and study 'clash'"):
         write_report(main, seed_table=None, also=(clash,))
+
+
+def test_the_aggregate_uses_every_seed_of_a_cell_that_has_more(tmp_path):
+    """Cell A has 10 seeds, B 5. In A, c learns fast on seeds 5-9 and like the baseline on 0-4
+    (ties): P(c > baseline) = (50 + 50 / 2) / 100 = 0.75 over all 10 seeds, 0.5 over the first 5;
+    in B, c is slower on every seed (0). The aggregate is their mean, 0.375 (0.25 if it cut A to
+    5 seeds), and the steps ratio the geometric mean over cells of each cell's own."""
+    cell = {"recipe": "dqn", "strategies": ["baseline", "c"], "overrides": []}
+    cells = {"A": {**cell, "task": "A", "seeds": 10}, "B": {**cell, "task": "B", "seeds": 5}}
+    OmegaConf.save(OmegaConf.create({"name": "ragged", "cells": cells}), tmp_path / "study.yaml")
+    fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 1.0)]
+    for seed in range(10):
+        c_fast = seed >= 5
+        write_run(tmp_path, "A", "baseline", seed, converged_at=800, eval_curve=slow)
+        write_run(
+            tmp_path,
+            "A",
+            "c",
+            seed,
+            converged_at=200 if c_fast else 800,
+            eval_curve=fast if c_fast else slow,
+        )
+    for seed in range(5):
+        write_run(tmp_path, "B", "baseline", seed, converged_at=200, eval_curve=fast)
+        write_run(tmp_path, "B", "c", seed, converged_at=400, eval_curve=slow)
+    design = load_design(tmp_path)
+    runs, _ = load_runs(tmp_path, design)
+    scores, randoms = normalised_scores(design, runs)
+    from chapter_trl.report import final_scores
+
+    row = technique_effects(design, runs, scores, final_scores(runs, randoms)).splitlines()[2]
+    cols = [c.strip() for c in row.split("|")[1:-1]]
+    assert cols[:3] == ["C", "2", "5-10"]
+    assert cols[3].startswith("0.38 [")  # 0.375 (round half to even would print 0.38 too)
+    # steps: A, mean log(c) - mean log(baseline) = log(200 / 800) / 2; B, log(400 / 200)
+    ratio = math.exp((math.log(200 / 800) / 2 + math.log(400 / 200)) / 2)
+    assert cols[5].startswith(f"{ratio:.2f} [")
+
+
+def test_the_ragged_statistics_are_rliables_where_the_counts_are_equal():
+    from rliable import metrics
+
+    from chapter_trl.report import ragged_improvement, ragged_interval, ragged_log_ratio
+
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(size=(6, 4)), rng.normal(size=(6, 4)).round(1)  # seeds x cells, some ties
+    cells = [(x[:, m][None], y[:, m][None]) for m in range(4)]
+    assert ragged_improvement(cells)[0] == pytest.approx(
+        float(metrics.probability_of_improvement(x, y)), abs=1e-12
+    )
+    a, b = np.exp(x), np.exp(y)
+    steps = [(a[:, m][None], b[:, m][None]) for m in range(4)]
+    assert ragged_log_ratio(steps)[0] == pytest.approx(math.exp(np.mean(np.log(a / b))))
+    point, lo, hi = ragged_interval([(x[:, m], y[:, m]) for m in range(4)], ragged_improvement)
+    assert lo <= point <= hi and 0 <= lo < hi <= 1
 
 
 def test_resolution_table_flags_a_coarse_eval_grid_and_tests_strategies_differ(tmp_path):

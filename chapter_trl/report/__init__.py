@@ -21,7 +21,8 @@ Statistics (seeds are few, so each figure says how it was made):
   within the uniform-random warm-up (pooled over the cell's runs); 0 on success-rate tasks.
 - per technique (C, P, H): rliable's probability of improvement of "with" over "without" on
   matched cells (same task, same other letters, same seeds), and the geometric mean ratio of
-  steps to convergence, each with a stratified-bootstrap 95% CI.
+  steps to convergence, each with a stratified-bootstrap 95% CI; where matched cells have
+  different seed counts, each with all of its seeds (``stats.ragged_interval``).
 - across tasks: rliable's IQM of the normalised score with stratified-bootstrap CIs, and
   performance profiles.
 """

@@ -34,6 +34,9 @@ from chapter_trl.report.stats import (
     matched_pairs,
     normalised_scores,
     probability_of_improvement,
+    ragged_improvement,
+    ragged_interval,
+    ragged_log_ratio,
 )
 from chapter_trl.runlog import atomic_write_text
 from chapter_trl.strategies import STRATEGIES, parse_strategy
@@ -100,8 +103,12 @@ def convergence_table(design: Design, runs, unit: str, seed_table=None) -> str:
 def _effects(usable, runs, scores, finals) -> list[str]:
     """The effect columns for matched ``usable`` pairs (seeds x pairs matrices): P(with >
     without) of the normalised score and of the final score, and the geometric mean ratio of
-    steps to the first and to the stable convergence, each [95% stratified bootstrap CI]."""
+    steps to the first and to the stable convergence, each [95% stratified bootstrap CI].
+    Pairs with different seed counts (10 in a cheap cell, 5 in a dear one) use every seed of
+    each (``ragged_interval``) instead of cutting all to the fewest."""
     n = min(len(seeds) for *_, seeds in usable)
+    if n != max(len(seeds) for *_, seeds in usable):
+        return _ragged_effects(usable, runs, scores, finals)
     out = []
     for values in (scores, finals):
         with_, without = (
@@ -114,6 +121,25 @@ def _effects(usable, runs, scores, finals) -> list[str]:
             for side in (1, 0)
         )
         out.append(_interval((with_, without), lambda a, b: math.exp(np.mean(np.log(a / b)))))
+    return [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in out]
+
+
+def _ragged_effects(usable, runs, scores, finals) -> list[str]:
+    """``_effects`` for pairs of different seed counts, each pair with all its seeds."""
+
+    def per_pair(value):
+        return [
+            tuple(np.array([value(cell, strategy, k) for k in seeds]) for strategy in (w, wo))
+            for cell, wo, w, seeds in usable
+        ]
+
+    out = [
+        ragged_interval(per_pair(lambda c, s, k, v=values: v[(c, s, k)]), ragged_improvement)
+        for values in (scores, finals)
+    ]
+    for unit in ("steps", "stable"):
+        steps = per_pair(lambda c, s, k, u=unit: runs[(c, s, k)].to_convergence(u)[0])
+        out.append(ragged_interval(steps, ragged_log_ratio))
     return [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in out]
 
 
@@ -172,7 +198,8 @@ def technique_effects(design: Design, runs, scores, finals=None) -> str:
         if not usable:
             lines.append(f"| {letter.upper()} | none with 2+ matched seeds | | | | | |")
             continue
-        n = min(len(seeds) for *_, seeds in usable)
+        counts = sorted({len(seeds) for *_, seeds in usable})
+        n = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
         effects = " | ".join(_effects(usable, runs, scores, finals))
         lines.append(f"| {letter.upper()} | {len(usable)} | {n} | {effects} |")
     if skipped:
@@ -284,8 +311,7 @@ def compared_cells(design: Design) -> Design:
 
 def study_groups(design: Design) -> list[tuple[str, Design]]:
     """(title, design) of each group an aggregate is made over: the one study, or, in a report
-    over several, each study's cells (their own seed counts) and then all of them together (at
-    the seeds every cell has)."""
+    over several, each study's cells and then all of them together."""
     names = design.studies()
     if len(names) == 1:
         return [("", design)]
@@ -493,7 +519,9 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
         "first eval from which every later eval of the run is at the threshold or above (the "
         "first crossing counts an eval that may fall back). A run that did not converge counts at "
         "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with 5-10 seeds a "
-        "cell, a percentile bootstrap covers less than its nominal level.",
+        "cell, a percentile bootstrap covers less than its nominal level. Where matched cells have "
+        "different seed counts (seeds each: a range), each counts all of its seeds (the same "
+        "statistics and bootstrap, resampled within each cell).",
         "",
         *overall,
         "### Per cell",

@@ -210,6 +210,47 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np
     return np.mean(u / (x.shape[0] * y.shape[0]))
 
 
+def ragged_interval(cells, stat) -> tuple[float, float, float]:
+    """(point, lower, upper) of ``stat`` over cells whose runs differ in number (10 seeds in one
+    cell, 5 in another), with a stratified bootstrap that resamples each cell's "with" and
+    "without" runs on their own (what rliable's does for equal counts, which its matrices need):
+    95% percentile interval, ``BOOTSTRAP_REPS`` draws, seeded.
+
+    ``cells``: [(with values, without values)] a cell; ``stat(cells)`` takes lists of arrays
+    [reps, n] (each row one draw) and returns [reps] values; the point is ``stat`` on the data.
+    """
+    rng = np.random.default_rng(0)
+    data = [(np.asarray(x, float), np.asarray(y, float)) for x, y in cells]
+    point = float(stat([(x[None], y[None]) for x, y in data])[0])
+    draws = [
+        tuple(v[rng.integers(0, len(v), (BOOTSTRAP_REPS, len(v)))] for v in pair) for pair in data
+    ]
+    tail = 100 * (1 - CI_LEVEL) / 2
+    lo, hi = np.percentile(stat(draws), [tail, 100 - tail])
+    return point, float(lo), float(hi)
+
+
+def ragged_improvement(cells) -> np.ndarray:
+    """``probability_of_improvement`` for ``ragged_interval``: per cell P(with > without) + P(=)
+    / 2 over all run pairs, averaged over cells (rliable's definition; any counts per cell)."""
+    per_cell = [
+        (
+            (x[:, :, None] > y[:, None, :]).mean((1, 2))
+            + 0.5 * (x[:, :, None] == y[:, None, :]).mean((1, 2))
+        )
+        for x, y in cells
+    ]
+    return np.mean(per_cell, axis=0)
+
+
+def ragged_log_ratio(cells) -> np.ndarray:
+    """The geometric mean ratio with / without for ``ragged_interval``: exp of the mean over
+    cells of mean log(with) - mean log(without) (with equal counts, the same as the mean of the
+    seed-matched log ratios)."""
+    per_cell = [np.log(x).mean(1) - np.log(y).mean(1) for x, y in cells]
+    return np.exp(np.mean(per_cell, axis=0))
+
+
 def _matched(usable, n: int, side: int, value) -> np.ndarray:
     """seeds x matched cells of ``value(cell, strategy, seed)``; side 0 = without, 1 = with."""
     return np.array(
