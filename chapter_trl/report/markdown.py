@@ -28,7 +28,6 @@ from chapter_trl.report.stats import (
     _common_seeds,
     _interval,
     _kruskal_p,
-    _matched,
     cell_stats,
     final_scores,
     matched_pairs,
@@ -101,45 +100,38 @@ def convergence_table(design: Design, runs, unit: str, seed_table=None) -> str:
 
 
 def _effects(usable, runs, scores, finals) -> list[str]:
-    """The effect columns for matched ``usable`` pairs (seeds x pairs matrices): P(with >
-    without) of the normalised score and of the final score, and the geometric mean ratio of
-    steps to the first and to the stable convergence, each [95% stratified bootstrap CI].
-    Pairs with different seed counts (10 in a cheap cell, 5 in a dear one) use every seed of
-    each (``ragged_interval``) instead of cutting all to the fewest."""
-    n = min(len(seeds) for *_, seeds in usable)
-    if n != max(len(seeds) for *_, seeds in usable):
-        return _ragged_effects(usable, runs, scores, finals)
-    out = []
-    for values in (scores, finals):
-        with_, without = (
-            _matched(usable, n, side, lambda c, s, k, v=values: v[(c, s, k)]) for side in (1, 0)
-        )
-        out.append(_interval((with_, without), probability_of_improvement))
-    for unit in ("steps", "stable"):
-        with_, without = (
-            _matched(usable, n, side, lambda c, s, k, u=unit: runs[(c, s, k)].to_convergence(u)[0])
-            for side in (1, 0)
-        )
-        out.append(_interval((with_, without), lambda a, b: math.exp(np.mean(np.log(a / b)))))
-    return [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in out]
+    """The effect columns for matched ``usable`` pairs: P(with > without) of the normalised
+    score and of the final score, and the geometric mean ratio of steps to the first and to the
+    stable convergence, each [95% stratified bootstrap CI]. Pairs of equal seed counts go to
+    rliable's bootstrap as seeds x pairs matrices; pairs with different counts (10 in a cheap
+    cell, 5 in a dear one) use every seed of each (``ragged_interval``) instead of cutting all
+    to the fewest."""
+    equal = len({len(seeds) for *_, seeds in usable}) == 1
 
-
-def _ragged_effects(usable, runs, scores, finals) -> list[str]:
-    """``_effects`` for pairs of different seed counts, each pair with all its seeds."""
-
-    def per_pair(value):
-        return [
+    def column(value, matrix_stat, ragged_stat):
+        pairs = [
             tuple(np.array([value(cell, strategy, k) for k in seeds]) for strategy in (w, wo))
             for cell, wo, w, seeds in usable
         ]
+        if not equal:
+            return ragged_interval(pairs, ragged_stat)
+        with_, without = (np.stack([pair[side] for pair in pairs], axis=1) for side in (0, 1))
+        return _interval((with_, without), matrix_stat)
 
     out = [
-        ragged_interval(per_pair(lambda c, s, k, v=values: v[(c, s, k)]), ragged_improvement)
+        column(
+            lambda c, s, k, v=values: v[(c, s, k)], probability_of_improvement, ragged_improvement
+        )
         for values in (scores, finals)
     ]
     for unit in ("steps", "stable"):
-        steps = per_pair(lambda c, s, k, u=unit: runs[(c, s, k)].to_convergence(u)[0])
-        out.append(ragged_interval(steps, ragged_log_ratio))
+        out.append(
+            column(
+                lambda c, s, k, u=unit: runs[(c, s, k)].to_convergence(u)[0],
+                lambda a, b: math.exp(np.mean(np.log(a / b))),
+                ragged_log_ratio,
+            )
+        )
     return [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in out]
 
 

@@ -205,9 +205,15 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np
         from rliable import metrics
 
         return metrics.probability_of_improvement(x, y)
-    pairs_x, pairs_y = x[:, None, :], y[None, :, :]
-    u = (pairs_x > pairs_y).sum((0, 1)) + 0.5 * (pairs_x == pairs_y).sum((0, 1))
-    return np.mean(u / (x.shape[0] * y.shape[0]))
+    return np.mean(_pairs_won(x[:, None, :], y[None, :, :], (0, 1)))
+
+
+def _pairs_won(pairs_x: np.ndarray, pairs_y: np.ndarray, axes: tuple[int, int]) -> np.ndarray:
+    """Mann-Whitney's U over the run pairs that ``pairs_x`` and ``pairs_y`` broadcast to along
+    ``axes`` (#greater + #ties / 2, exact in floating point), divided once by the pairs' count:
+    P(X > Y) + P(X = Y) / 2, as rliable computes it."""
+    u = (pairs_x > pairs_y).sum(axes) + 0.5 * (pairs_x == pairs_y).sum(axes)
+    return u / (pairs_x.shape[axes[0]] * pairs_y.shape[axes[1]])
 
 
 def ragged_interval(cells, stat) -> tuple[float, float, float]:
@@ -233,13 +239,7 @@ def ragged_interval(cells, stat) -> tuple[float, float, float]:
 def ragged_improvement(cells) -> np.ndarray:
     """``probability_of_improvement`` for ``ragged_interval``: per cell P(with > without) + P(=)
     / 2 over all run pairs, averaged over cells (rliable's definition; any counts per cell)."""
-    per_cell = [
-        (
-            (x[:, :, None] > y[:, None, :]).mean((1, 2))
-            + 0.5 * (x[:, :, None] == y[:, None, :]).mean((1, 2))
-        )
-        for x, y in cells
-    ]
+    per_cell = [_pairs_won(x[:, :, None], y[:, None, :], (1, 2)) for x, y in cells]
     return np.mean(per_cell, axis=0)
 
 
@@ -249,13 +249,6 @@ def ragged_log_ratio(cells) -> np.ndarray:
     seed-matched log ratios)."""
     per_cell = [np.log(x).mean(1) - np.log(y).mean(1) for x, y in cells]
     return np.exp(np.mean(per_cell, axis=0))
-
-
-def _matched(usable, n: int, side: int, value) -> np.ndarray:
-    """seeds x matched cells of ``value(cell, strategy, seed)``; side 0 = without, 1 = with."""
-    return np.array(
-        [[value(c, pair[side], seeds[k]) for c, *pair, seeds in usable] for k in range(n)]
-    )
 
 
 def _strategy_name(letters: frozenset[str]) -> str:
