@@ -407,6 +407,7 @@ def test_per_cell_effects_name_the_cell_where_a_technique_hurts(tmp_path):
     assert harms == ["C on B (`baseline` -> `c`)"]
     text = write_report(tmp_path, seed_table=None).read_text()
     assert "Where the technique hurts" in text and "C on B" in text
+    assert "nominal 95%; with 5 seeds a cell, a percentile" in text
 
 
 def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(tmp_path):
@@ -452,6 +453,8 @@ def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(t
     assert groups["study `extra`"].startswith("| C | 1 | 3 | 1.00")
     assert groups["studies `main`, `extra` together"].startswith("| C | 3 | 3-5 | 1.00")
     assert "study `sweep`" not in groups  # a sweep is not aggregated
+    # the bootstrap's caveat names the seeds a cell the designs give (5 and 3)
+    assert "nominal 95%; with 3-5 seeds a cell, a percentile" in text
     assert "| C | E-cap10 | `baseline` -> `c` | 3 |" in text
     assert "## Buffer size" in text and "capacity 100" in text
     assert "### IQM of the normalised score: all cells, strategies without H, study `extra`" in text

@@ -494,6 +494,15 @@ def weights_section(design: Design, runs, fig_dir: Path) -> list[str]:
     return parts
 
 
+def _seed_counts(design: Design) -> str:
+    """The design's seeds a cell as prose: "3 seeds", or a range "5-10 seeds"."""
+    counts = sorted({spec["seeds"] for spec in design.cells.values()})
+    low, high = counts[0], counts[-1]
+    if low != high:
+        return f"{low}-{high} seeds"
+    return "1 seed" if low == 1 else f"{low} seeds"
+
+
 def technique_section(design: Design, runs, scores, finals) -> list[str]:
     """Each technique's effect over matched cells (of each group, ``study_groups``, of the
     compared cells), then in each cell, naming where it hurts."""
@@ -510,8 +519,9 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
         f"{FINAL_FRACTION:.0%} of the evals on the same scale. Steps to stable convergence: to the "
         "first eval from which every later eval of the run is at the threshold or above (the "
         "first crossing counts an eval that may fall back). A run that did not converge counts at "
-        "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with 5-10 seeds a "
-        "cell, a percentile bootstrap covers less than its nominal level. Where matched cells have "
+        "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with "
+        f"{_seed_counts(compared_cells(design))} a cell, a percentile bootstrap covers less than "
+        "its nominal level. Where matched cells have "
         "different seed counts (seeds each: a range), each counts all of its seeds (the same "
         "statistics and bootstrap, resampled within each cell).",
         "",
