@@ -58,6 +58,12 @@ TABLE = [
     ("dqn", "exploration.annealing_frames=-5", "exploration.annealing_frames=-5", ">= 1"),
     ("ddpg", "algo=td3 td3.noise_clip=-1", "td3.noise_clip=-1", ">= 0"),
     ("ddpg", "algo=td3 td3.policy_noise=-0.1", "td3.policy_noise=-0.1", ">= 0"),
+    (
+        "ddpg",
+        "exploration.noise=ou exploration.sigma_end=0.3",
+        "exploration.sigma_end=0.3",
+        "<= exploration.sigma_init=0.1 with exploration.noise=ou",
+    ),
     ("dqn", "network.hidden=[0]", "network.hidden=[0]", "widths >= 1"),
     ("dqn", "network.hidden=[-4]", "network.hidden=[-4]", "widths >= 1"),
     ("dqn", "checkpoint.every_frames=-16", "checkpoint.every_frames=-16", ">= 0"),

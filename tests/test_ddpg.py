@@ -39,6 +39,33 @@ def test_exploration_noise_only_when_exploring(ddpg_cfg, noise):
     assert not torch.equal(greedy, noisy)
 
 
+@pytest.mark.parametrize("sigma_end", [0.5, 0.2])
+def test_ou_noise_keeps_the_configured_sigma_after_annealing(ddpg_cfg, sigma_end):
+    """An OU step's increment is sigma * sqrt(dt) * N(0, 1) (theta's pull is ~1e-3 of it here):
+    after annealing, its std is sigma_end * sqrt(0.01), not a tenth of it (TorchRL's default
+    eps_end of 0.1, which the module used to keep)."""
+    agent, env = _agent(
+        ddpg_cfg(
+            "exploration.noise=ou",
+            "exploration.sigma_init=0.5",
+            f"exploration.sigma_end={sigma_end}",
+            "exploration.annealing_frames=10",
+        )
+    )
+    agent.explore_step(100)
+    torch.manual_seed(0)
+    td = env.reset()
+    noise = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        for _ in range(2000):
+            td = agent.policy(td)
+            greedy = agent.greedy(td.clone())["action"]
+            noise.append(td["action"] - greedy)
+            td["is_init"] = torch.zeros_like(td["is_init"])
+    steps = torch.diff(torch.cat(noise).flatten())
+    assert steps.std().item() == pytest.approx(sigma_end * 0.1, rel=0.1)
+
+
 @pytest.mark.parametrize(
     "task,sigma", [("Pendulum-v1", 0.1), ("Pendulum-v1", 3.0), ("Pendulum-v1-goal", 0.5)]
 )

@@ -100,8 +100,16 @@ def make_exploration(cfg, env: EnvBase):
             sigma_end=float(x.sigma_end),
             annealing_num_steps=int(x.annealing_frames),
         )
+    # TorchRL's OU module scales its noise by eps, annealed from eps_init to eps_end (by default
+    # 1.0 to 0.1, which cut the noise to a tenth after annealing_frames): eps_end / eps_init =
+    # sigma_end / sigma_init anneals sigma from sigma_init to sigma_end, as the Gaussian module does
+    sigma = float(x.sigma_init)
     return OrnsteinUhlenbeckProcessModule(
-        env.action_spec, sigma=float(x.sigma_init), annealing_num_steps=int(x.annealing_frames)
+        env.action_spec,
+        sigma=sigma,
+        eps_init=1.0,
+        eps_end=float(x.sigma_end) / sigma if sigma > 0 else 1.0,
+        annealing_num_steps=int(x.annealing_frames),
     )
 
 
@@ -197,6 +205,13 @@ def check_config(cfg) -> None:
     x = cfg.exploration
     for key in ("sigma_init", "sigma_end"):
         require(x[key] >= 0, f"exploration.{key}", x[key], ">= 0")
+    if x.noise == "ou":  # TorchRL's OU module anneals its scale down or keeps it, never up
+        require(
+            x.sigma_end <= x.sigma_init,
+            "exploration.sigma_end",
+            x.sigma_end,
+            f"<= exploration.sigma_init={x.sigma_init} with exploration.noise=ou",
+        )
     if cfg.algo == "td3":
         require(cfg.td3.policy_delay >= 1, "td3.policy_delay", cfg.td3.policy_delay, ">= 1")
         for key in ("policy_noise", "noise_clip"):
