@@ -22,6 +22,7 @@ def value(cfg, key):
     "recipe,task,file",
     [
         ("ddpg", "FetchReach-v4", "FetchReach-v4"),
+        ("ddpg", "MountainCarContinuous-v0-goal", "MountainCarContinuous-v0"),
         ("dqn", "MountainCar-v0", "MountainCar-v0"),
         ("dqn", "MountainCar-v0-goal", "MountainCar-v0"),  # a goal task shares its base's
         ("dqn", "Acrobot-v1", "Acrobot-v1"),
