@@ -91,6 +91,9 @@ class EnvCollector:
             k: np.zeros((n_envs, *shape), dtype) for k, (shape, dtype) in self._obs_spec.items()
         }
         self.is_init = np.ones(n_envs, dtype=bool)
+        # what the policy keeps from one step to the next under TorchRL's "_" keys (the OU
+        # module's previous noise and step count), fed back with the next observation
+        self.policy_state: dict[str, torch.Tensor] = {}
         self.ep_return = np.zeros(n_envs, dtype=np.float32)
         self.ep_length = np.zeros(n_envs, dtype=np.int64)
         for i, env in enumerate(self.envs):
@@ -162,13 +165,18 @@ class EnvCollector:
             return self.random_action(self.n_envs)
         td = TensorDict(
             {k: torch.from_numpy(self.obs[k].copy()) for k in self.obs_keys}
-            | {"is_init": torch.from_numpy(self.is_init.copy()).unsqueeze(-1)},
+            | {"is_init": torch.from_numpy(self.is_init.copy()).unsqueeze(-1)}
+            | self.policy_state,
             batch_size=[self.n_envs],
         )
         if self.device.type != "cpu":
             td = td.to(self.device)
         with torch.inference_mode():
-            return self.policy(td).get("action").cpu().clone()
+            out = self.policy(td)
+        self.policy_state = {
+            k: out.get(k).clone() for k in out.keys() if isinstance(k, str) and k.startswith("_")
+        }
+        return out.get("action").cpu().clone()
 
     def _write(self, arrays: dict[str, np.ndarray], index, o) -> None:
         """One env's observation ``o`` (a dict on goal tasks) into ``arrays[key][index]``."""
@@ -188,6 +196,7 @@ class EnvCollector:
             "envs": [_pickled(env) for env in self.envs],
             "obs": {k: v.copy() for k, v in self.obs.items()},
             "is_init": self.is_init.copy(),
+            "policy_state": {k: v.cpu().clone() for k, v in self.policy_state.items()},
             "ep_return": self.ep_return.copy(),
             "ep_length": self.ep_length.copy(),
         }
@@ -197,6 +206,9 @@ class EnvCollector:
         for k in self.obs_keys:
             self.obs[k][:] = state["obs"][k]
         self.is_init[:] = state["is_init"]
+        self.policy_state = {  # absent from checkpoints made before it was kept
+            k: v.to(self.device) for k, v in state.get("policy_state", {}).items()
+        }
         self.ep_return[:] = state["ep_return"]
         self.ep_length[:] = state["ep_length"]
         self.restarted = []

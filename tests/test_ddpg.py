@@ -66,6 +66,34 @@ def test_ou_noise_keeps_the_configured_sigma_after_annealing(ddpg_cfg, sigma_end
     assert steps.std().item() == pytest.approx(sigma_end * 0.1, rel=0.1)
 
 
+def test_the_collector_carries_ou_noise_from_step_to_step(ddpg_cfg):
+    """Through the collector, as training runs it: OU noise is a process, its step-to-step change
+    sigma * sqrt(dt) = 0.05 while its level wanders far wider (stationary std sigma / sqrt(2
+    theta) ~ 0.9; over one 200-step episode ~0.14). A collector that drops the module's state
+    between steps makes every step a fresh 0.05 draw: level and change alike."""
+    from chapter_trl.collector import EnvCollector
+    from chapter_trl.envs import make_gym_env
+
+    cfg = ddpg_cfg("exploration.noise=ou", "exploration.sigma_init=0.5")
+    agent, env = _agent(cfg)
+    task = get_task(cfg.task)
+    collector = EnvCollector(
+        lambda: make_gym_env(task),
+        agent.policy,
+        lambda n: env.action_spec.rand((n,)),
+        frames_per_batch=1000,
+        total_frames=1000,
+    )
+    torch.manual_seed(0)
+    with set_exploration_type(ExplorationType.RANDOM):
+        batch = collector.collect()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        greedy = agent.greedy(batch.select("observation").clone())["action"]
+    noise = (batch["action"] - greedy).flatten()[:200]  # Pendulum episodes are 200 steps
+    assert torch.diff(noise).std().item() == pytest.approx(0.05, rel=0.15)
+    assert noise.std().item() > 0.1  # a fresh 0.05 draw each step: 0.05
+
+
 @pytest.mark.parametrize(
     "task,sigma", [("Pendulum-v1", 0.1), ("Pendulum-v1", 3.0), ("Pendulum-v1-goal", 0.5)]
 )
