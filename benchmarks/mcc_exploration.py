@@ -3,8 +3,8 @@ the actor's action held at 0 (where the study's DDPG runs of the cell stayed): T
 Ornstein-Uhlenbeck form (theta 0.15, dt 1e-2, reset each episode) at rl-baselines3-zoo's sigma
 0.5 and at 0.05 (a tenth: the scale TorchRL's module was left at before 2026-12-18; the
 collector also dropped its state then, so the noise runs actually had was smaller still), and
-Gaussian noise of 0.1 (ddpg.yaml's default). A policy that never sees the flag's reward has nothing to
-learn from: this is why the cell needs the zoo's noise.
+Gaussian noise of 0.1 (ddpg.yaml's default). A policy that never sees the flag's reward has
+nothing to learn from: this is why the cell needs the zoo's noise.
 
     python benchmarks/mcc_exploration.py [episodes]   (one JSON line; ~25 s for 1,000 on one core)
 """
