@@ -384,30 +384,47 @@ def _two_cell_design(root, name):
     OmegaConf.save(OmegaConf.create({"name": name, "cells": cells}), root / "study.yaml")
 
 
+def _cell_effects_of_a_known_harm(root, seeds: int, cells=("A", "B")):
+    """Runs of cells A (c helps in every seed) and B (c hurts in every seed), ``seeds`` each;
+    returns ``cell_effects``' per-cell rows (by cell) and harms."""
+    from chapter_trl.report import cell_effects, final_scores
+
+    _two_cell_design(root, "harm")
+    fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 1.0)]
+    for seed in range(seeds):
+        jitter = [(f + seed, v) for f, v in fast]
+        helped, hurt = ("c", "baseline"), ("baseline", "c")
+        for cell in cells:
+            quick, late = helped if cell == "A" else hurt
+            write_run(root, cell, quick, seed, converged_at=200 + seed, eval_curve=jitter)
+            write_run(root, cell, late, seed, converged_at=800, eval_curve=slow)
+    design = load_design(root)
+    runs, _ = load_runs(root, design)
+    scores, randoms = normalised_scores(design, runs)
+    table, harms = cell_effects(design, runs, scores, final_scores(runs, randoms))
+    return {line.split("|")[2].strip(): line.split("|") for line in table.splitlines()[2:]}, harms
+
+
 def test_per_cell_effects_name_the_cell_where_a_technique_hurts(tmp_path):
     """Cell A: c helps in every seed; cell B: c hurts in every seed. The aggregate over both says
     little; the per-cell table says which cell is which."""
-    from chapter_trl.report import cell_effects, final_scores
-
-    _two_cell_design(tmp_path, "harm")
-    fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 1.0)]
-    for seed in range(5):
-        jitter = [(f + seed, v) for f, v in fast]
-        write_run(tmp_path, "A", "c", seed, converged_at=200 + seed, eval_curve=jitter)
-        write_run(tmp_path, "A", "baseline", seed, converged_at=800, eval_curve=slow)
-        write_run(tmp_path, "B", "c", seed, converged_at=800, eval_curve=slow)
-        write_run(tmp_path, "B", "baseline", seed, converged_at=200 + seed, eval_curve=jitter)
-    design = load_design(tmp_path)
-    runs, _ = load_runs(tmp_path, design)
-    scores, randoms = normalised_scores(design, runs)
-    table, harms = cell_effects(design, runs, scores, final_scores(runs, randoms))
-    rows = {line.split("|")[2].strip(): line for line in table.splitlines()[2:]}
-    assert rows["A"].split("|")[5].strip().startswith("1.00 [1.00, 1.00]")
-    assert rows["B"].split("|")[5].strip().startswith("0.00 [0.00, 0.00]")
+    rows, harms = _cell_effects_of_a_known_harm(tmp_path, seeds=5)
+    assert rows["A"][5].strip().startswith("1.00 [1.00, 1.00]")
+    assert rows["B"][5].strip().startswith("0.00 [0.00, 0.00]")
     assert harms == ["C on B (`baseline` -> `c`)"]
     text = write_report(tmp_path, seed_table=None).read_text()
     assert "Where the technique hurts" in text and "C on B" in text
     assert "nominal 95%; with 5 seeds a cell, a percentile" in text
+
+
+def test_a_harm_from_two_seeds_is_shown_but_not_named(tmp_path):
+    """Cell B's harm at 2 seeds a side: the table shows its 0.00 [0.00, 0.00], but a complete
+    separation of 2 runs against 2 comes by chance 1 time in 6, so it is not named as harm."""
+    rows, harms = _cell_effects_of_a_known_harm(tmp_path, seeds=2, cells=("B",))
+    assert rows["B"][4].strip() == "2" and rows["B"][5].strip().startswith("0.00 [0.00, 0.00]")
+    assert harms == []
+    text = write_report(tmp_path, seed_table=None).read_text()
+    assert "Where the technique hurts" not in text and "fewer than 3 seeds is not named" in text
 
 
 def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(tmp_path):

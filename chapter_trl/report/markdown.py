@@ -203,10 +203,16 @@ def technique_effects(design: Design, runs, scores, finals=None) -> str:
     return "\n".join(lines)
 
 
+# Seeds a side before a pair is named as harm: at 2, all of "with" below all of "without" (a
+# bootstrap CI of [0, 0]) comes by chance 1 time in C(4, 2) = 6; at 3, 1 in 20.
+MIN_HARM_SEEDS = 3
+
+
 def cell_effects(design: Design, runs, scores, finals) -> tuple[str, list[str]]:
     """Each technique in each cell, so that no aggregate hides a cell where it hurts: the same
     columns as ``technique_effects`` for one (cell, without, with) pair at a time. Returns the
-    table and the pairs where the technique hurts (the score's P(with > without) CI below 0.5)."""
+    table and the pairs where the technique hurts (the score's P(with > without) CI below 0.5,
+    with ``MIN_HARM_SEEDS`` seeds or more)."""
     lines = [
         f"| technique | cell | without -> with | seeds | {EFFECT_HEADER} |",
         "| --- | --- | --- | ---: | --- | --- | --- | --- |",
@@ -217,7 +223,8 @@ def cell_effects(design: Design, runs, scores, finals) -> tuple[str, list[str]]:
         for pair in usable:
             cell, without, with_, seeds = pair
             effects = _effects([pair], runs, scores, finals)
-            if float(effects[0].split("[")[1].split(",")[1].rstrip("]")) < 0.5:
+            upper = float(effects[0].split("[")[1].split(",")[1].rstrip("]"))
+            if upper < 0.5 and len(seeds) >= MIN_HARM_SEEDS:
                 harms.append(f"{letter.upper()} on {cell} (`{without}` -> `{with_}`)")
             lines.append(
                 f"| {letter.upper()} | {cell} | `{without}` -> `{with_}` | {len(seeds)} "
@@ -539,7 +546,9 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
             + "."
         )
         if harms
-        else "No cell where a technique's score CI lies below 0.5.",
+        else f"No cell where a technique's score CI lies below 0.5 at {MIN_HARM_SEEDS}+ seeds.",
+        f"A pair with fewer than {MIN_HARM_SEEDS} seeds is not named: at 2 seeds, every run "
+        "with the technique below every run without it comes by chance 1 time in 6.",
         "",
     ]
 
