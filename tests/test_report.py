@@ -427,6 +427,18 @@ def test_a_harm_from_two_seeds_is_shown_but_not_named(tmp_path):
     assert "Where the technique hurts" not in text and "fewer than 3 seeds is not named" in text
 
 
+def test_a_cell_whose_warm_up_ends_no_episode_says_why_it_is_not_scored(tmp_path):
+    """MountainCarContinuous's 112-frame warm-up ends none of its 999-step episodes: the report
+    says the cell is unscored for that reason, not that it has no run (cell B has none)."""
+    _two_cell_design(tmp_path, "unscored")
+    for seed in range(2):
+        folder = write_run(tmp_path, "A", "baseline", seed, converged_at=200, eval_curve=[(200, 1)])
+        (folder / "logs/scalars/train/episode_length.csv").write_text("1,500\n")  # > WARMUP
+    text = write_report(tmp_path, seed_table=None).read_text()
+    assert "A (none: no episode ended in the warm-up, so the cell is not scored)" in text
+    assert "B (no run yet)" in text
+
+
 def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(tmp_path):
     """``main`` (cells A, B; 5 seeds), ``extra`` (cell D; 3 seeds, as study=paper_continuous
     beside study=paper) and a capacity sweep (E at two capacities) in one report: Table 1 and the

@@ -510,6 +510,16 @@ def _seed_counts(design: Design) -> str:
     return "1 seed" if low == 1 else f"{low} seeds"
 
 
+def _random_score_text(cell: str, random: float | None, runs) -> str:
+    """A cell's random-policy score, or why it has none: no run yet, or runs whose warm-up
+    (where the random returns come from) ended no episode, which leaves the cell unscored."""
+    if random is not None:
+        return f"{cell} {random:.1f}"
+    if any(c == cell for c, _, _ in runs):
+        return f"{cell} (none: no episode ended in the warm-up, so the cell is not scored)"
+    return f"{cell} (no run yet)"
+
+
 def technique_section(design: Design, runs, scores, finals) -> list[str]:
     """Each technique's effect over matched cells (of each group, ``study_groups``, of the
     compared cells), then in each cell, naming where it hurts."""
@@ -599,9 +609,7 @@ def write_report(
         "",
         "Area under the eval curve over the budget, 0 = the random policy, 1 = the threshold "
         "(see `chapter_trl/report/stats.py`). Random policy's score per cell: "
-        + ", ".join(
-            f"{c} {v:.1f}" if v is not None else f"{c} (no run yet)" for c, v in randoms.items()
-        )
+        + ", ".join(_random_score_text(c, v, runs) for c, v in randoms.items())
         + ".",
         "",
         "## Can each cell tell strategies apart?",
