@@ -391,9 +391,9 @@ def _cell_effects_of_a_known_harm(root, seeds: int, cells=("A", "B")):
 
     _two_cell_design(root, "harm")
     fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 1.0)]
+    helped, hurt = ("c", "baseline"), ("baseline", "c")
     for seed in range(seeds):
         jitter = [(f + seed, v) for f, v in fast]
-        helped, hurt = ("c", "baseline"), ("baseline", "c")
         for cell in cells:
             quick, late = helped if cell == "A" else hurt
             write_run(root, cell, quick, seed, converged_at=200 + seed, eval_curve=jitter)

@@ -557,8 +557,9 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
         )
         if harms
         else f"No cell where a technique's score CI lies below 0.5 at {MIN_HARM_SEEDS}+ seeds.",
-        f"A pair with fewer than {MIN_HARM_SEEDS} seeds is not named: at 2 seeds, every run "
-        "with the technique below every run without it comes by chance 1 time in 6.",
+        f"A pair with fewer than {MIN_HARM_SEEDS} seeds is not named: at {MIN_HARM_SEEDS - 1} "
+        "seeds, every run with the technique below every run without it comes by chance 1 time "
+        f"in {math.comb(2 * (MIN_HARM_SEEDS - 1), MIN_HARM_SEEDS - 1)}.",
         "",
     ]
 
