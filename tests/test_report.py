@@ -435,8 +435,41 @@ def test_a_cell_whose_warm_up_ends_no_episode_says_why_it_is_not_scored(tmp_path
         folder = write_run(tmp_path, "A", "baseline", seed, converged_at=200, eval_curve=[(200, 1)])
         (folder / "logs/scalars/train/episode_length.csv").write_text("1,500\n")  # > WARMUP
     text = write_report(tmp_path, seed_table=None).read_text()
-    assert "A (none: no episode ended in the warm-up, so the cell is not scored)" in text
+    assert "A (none: no episode ended in the warm-up, so the cell is not scored; " in text
     assert "B (no run yet)" in text
+
+
+def test_a_cell_whose_warm_up_ends_no_episode_is_scored_from_its_measured_random_policy(tmp_path):
+    """``random_policy.json`` (``python -m chapter_trl.report.random_policy``) gives cell A, whose
+    warm-ups end no episode, its 0; cell B keeps its warm-up episodes' mean (0.0 in
+    ``write_run``) although the file has an entry for it too."""
+    from chapter_trl.report import load_design
+
+    _two_cell_design(tmp_path, "measured")
+    for cell in "AB":
+        for seed in range(2):
+            folder = write_run(
+                tmp_path, cell, "baseline", seed, converged_at=200, eval_curve=[(200, 1.0)]
+            )
+            if cell == "A":
+                (folder / "logs/scalars/train/episode_length.csv").write_text("1,500\n")
+    entry = {"episodes": 3, "mean_return": -3.0, "command": "python -m ... --cell A"}
+    (tmp_path / "random_policy.json").write_text(json.dumps({"A": entry, "B": entry, "Z": entry}))
+    design = load_design(tmp_path)
+    assert sorted(design.random_policy) == ["A", "B"]  # Z is no cell of the study
+    runs, _ = load_runs(tmp_path, design)
+    scores, randoms = normalised_scores(design, runs)
+    assert randoms == {"A": -3.0, "B": 0.0}
+    # the curve: the random score until the eval at 200 of the 1,000-frame budget, then 1.0
+    grid = np.linspace(0, BUDGET, 201)
+    expected_a = np.mean(np.where(grid < 200, 0.0, 1.0))
+    assert scores[("A", "baseline", 0)] == pytest.approx(expected_a)
+    text = write_report(tmp_path, seed_table=None).read_text()
+    assert (
+        "A -3.0 (no episode ended in the warm-up: the mean of 3 whole episodes of the uniform "
+        "random policy, `python -m ... --cell A`)" in text
+    )
+    assert "B 0.0," in text or "B 0.0." in text
 
 
 def test_a_report_over_several_studies_aggregates_each_and_shows_a_sweep_apart(tmp_path):

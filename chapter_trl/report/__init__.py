@@ -18,7 +18,10 @@ Statistics (seeds are few, so each figure says how it was made):
   at each of 201 points from 0 to the budget, the random policy's score before the first eval),
   scaled so that 0 is the random policy and 1 the task's threshold. It rewards learning fast and
   staying there. The random policy's score is the mean return of the training episodes that ended
-  within the uniform-random warm-up (pooled over the cell's runs); 0 on success-rate tasks.
+  within the uniform-random warm-up (pooled over the cell's runs); where the warm-ups end no
+  episode, the same policy's mean return over whole episodes, measured by
+  ``python -m chapter_trl.report.random_policy <study folder>`` into its ``random_policy.json``;
+  0 on success-rate tasks.
 - per technique (C, P, H): rliable's probability of improvement of "with" over "without" on
   matched cells (same task, same other letters, same seeds), and the geometric mean ratio of
   steps to convergence, each with a stratified-bootstrap 95% CI; where matched cells have

@@ -16,6 +16,7 @@ from chapter_trl.runlog import read_scalar_rows
 from chapter_trl.strategies import STRATEGIES, parse_strategy
 
 SEED_TABLE = Path(__file__).parents[1] / "reference" / "seed_table1.csv"
+RANDOM_POLICY_FILE = "random_policy.json"  # chapter_trl/report/random_policy.py writes it
 
 
 FINAL_FRACTION = 0.1  # the final score: the mean of the last 10% of a run's evals
@@ -71,6 +72,8 @@ class Design:
     cells: dict[str, dict]  # name -> recipe, task, strategies, seeds, overrides
     # a report over several studies (``join_studies``): the study each cell comes from
     study_of: dict[str, str] = field(default_factory=dict)
+    # cell -> its random policy measured over whole episodes (``random_policy.json``)
+    random_policy: dict[str, dict] = field(default_factory=dict)
 
     def applies(self, cell: str, strategy: str) -> bool:
         return strategy in self.cells[cell]["strategies"]
@@ -87,6 +90,7 @@ class Design:
             self.name,
             {c: self.cells[c] for c in keep},
             {c: self.study_of[c] for c in keep if c in self.study_of},
+            {c: self.random_policy[c] for c in keep if c in self.random_policy},
         )
 
 
@@ -106,7 +110,19 @@ def load_design(study_dir: Path) -> Design:
             f"{path} is missing: is {study_dir} a study folder (recipes/study.py)?"
         )
     raw = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-    return Design(raw["name"], raw["cells"])
+    measured = read_random_policy(study_dir)
+    return Design(
+        raw["name"],
+        raw["cells"],
+        random_policy={c: m for c, m in measured.items() if c in raw["cells"]},
+    )
+
+
+def read_random_policy(study_dir: Path) -> dict[str, dict]:
+    """{cell: its random policy measured over whole episodes} from the study's
+    ``random_policy.json`` (``python -m chapter_trl.report.random_policy``); {} without one."""
+    path = Path(study_dir) / RANDOM_POLICY_FILE
+    return json.loads(path.read_text()) if path.exists() else {}
 
 
 def parse_folder_name(name: str, design: Design) -> tuple[str, str, int] | None:
@@ -179,6 +195,7 @@ def join_studies(study_dirs) -> tuple[Design, dict, list[str]]:
     with a cell of the same name are refused: their runs could not be told apart."""
     cells: dict[str, dict] = {}
     study_of: dict[str, str] = {}
+    measured: dict[str, dict] = {}
     runs: dict = {}
     notes: list[str] = []
     names = []
@@ -192,10 +209,11 @@ def join_studies(study_dirs) -> tuple[Design, dict, list[str]]:
                     f"{design.name!r}: a joined report needs cells of distinct names"
                 )
             cells[cell], study_of[cell] = spec, design.name
+        measured.update(design.random_policy)
         found, why = load_runs(Path(study_dir), design)
         runs.update(found)
         notes += why
-    return Design(names[0], cells, study_of if len(names) > 1 else {}), runs, notes
+    return Design(names[0], cells, study_of if len(names) > 1 else {}, measured), runs, notes
 
 
 def read_seed_table(path: Path = SEED_TABLE) -> dict[str, dict[str, str]]:

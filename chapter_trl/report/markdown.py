@@ -510,14 +510,25 @@ def _seed_counts(design: Design) -> str:
     return "1 seed" if low == 1 else f"{low} seeds"
 
 
-def _random_score_text(cell: str, random: float | None, runs) -> str:
-    """A cell's random-policy score, or why it has none: no run yet, or runs whose warm-up
-    (where the random returns come from) ended no episode, which leaves the cell unscored."""
-    if random is not None:
+def _random_score_text(cell: str, random: float | None, runs, measured: dict | None) -> str:
+    """A cell's random-policy score and, where its runs' warm-ups (the usual source) ended no
+    episode, where it comes from instead: the random policy measured over whole episodes, or
+    nothing, which leaves the cell unscored; or that the cell has no run yet."""
+    cell_runs = [r for (c, _, _), r in runs.items() if c == cell]
+    if not cell_runs:
+        return f"{cell} (no run yet)"
+    if any(r.random_returns for r in cell_runs) or cell_runs[0].summary["metric"] == "success":
         return f"{cell} {random:.1f}"
-    if any(c == cell for c, _, _ in runs):
-        return f"{cell} (none: no episode ended in the warm-up, so the cell is not scored)"
-    return f"{cell} (no run yet)"
+    if random is not None:
+        return (
+            f"{cell} {random:.1f} (no episode ended in the warm-up: the mean of "
+            f"{measured['episodes']} whole episodes of the uniform random policy, "
+            f"`{measured['command']}`)"
+        )
+    return (
+        f"{cell} (none: no episode ended in the warm-up, so the cell is not scored; "
+        f"`python -m chapter_trl.report.random_policy <its study folder>` measures it)"
+    )
 
 
 def technique_section(design: Design, runs, scores, finals) -> list[str]:
@@ -610,7 +621,9 @@ def write_report(
         "",
         "Area under the eval curve over the budget, 0 = the random policy, 1 = the threshold "
         "(see `chapter_trl/report/stats.py`). Random policy's score per cell: "
-        + ", ".join(_random_score_text(c, v, runs) for c, v in randoms.items())
+        + ", ".join(
+            _random_score_text(c, v, runs, design.random_policy.get(c)) for c, v in randoms.items()
+        )
         + ".",
         "",
         "## Can each cell tell strategies apart?",

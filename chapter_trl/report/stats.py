@@ -73,11 +73,16 @@ def cell_stats(design: Design, runs, unit: str) -> dict[str, dict[str, CellStat 
     return table
 
 
-def random_score(cell_runs: list[Run]) -> float | None:
+def random_score(cell_runs: list[Run], measured: dict | None = None) -> float | None:
+    """0 on success-rate tasks; else the mean return of the episodes the runs' uniform-random
+    warm-ups ended, pooled; where they ended none, the cell's ``measured`` random policy
+    (``random_policy.json``); None without either."""
     if cell_runs and cell_runs[0].summary["metric"] == "success":
         return 0.0
     pooled = [x for r in cell_runs for x in r.random_returns]
-    return float(np.mean(pooled)) if pooled else None
+    if pooled:
+        return float(np.mean(pooled))
+    return float(measured["mean_return"]) if measured and cell_runs else None
 
 
 def normalised_auc(run: Run, random: float, points: int = 201) -> float:
@@ -90,7 +95,9 @@ def normalised_auc(run: Run, random: float, points: int = 201) -> float:
 
 def normalised_scores(design: Design, runs) -> tuple[dict, dict[str, float | None]]:
     randoms = {
-        cell: random_score([r for (c, _, _), r in runs.items() if c == cell])
+        cell: random_score(
+            [r for (c, _, _), r in runs.items() if c == cell], design.random_policy.get(cell)
+        )
         for cell in design.cells
     }
     scores = {
