@@ -99,7 +99,7 @@ def convergence_table(design: Design, runs, unit: str, seed_table=None) -> str:
     return "\n".join(lines)
 
 
-def _effects(usable, runs, scores, finals) -> list[str]:
+def _effects(usable, runs, scores, finals) -> list[tuple[float, float, float]]:
     """The effect columns for matched ``usable`` pairs: P(with > without) of the normalised
     score and of the final score, and the geometric mean ratio of steps to the first and to the
     stable convergence, each [95% stratified bootstrap CI]. Pairs of equal seed counts go to
@@ -132,7 +132,12 @@ def _effects(usable, runs, scores, finals) -> list[str]:
                 ragged_log_ratio,
             )
         )
-    return [f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in out]
+    return out
+
+
+def _effect_cells(effects) -> str:
+    """``_effects``' columns as table cells: point [lo, hi], two decimals."""
+    return " | ".join(f"{p:.2f} [{lo:.2f}, {hi:.2f}]" for p, lo, hi in effects)
 
 
 EFFECT_HEADER = (
@@ -192,7 +197,7 @@ def technique_effects(design: Design, runs, scores, finals=None) -> str:
             continue
         counts = sorted({len(seeds) for *_, seeds in usable})
         n = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
-        effects = " | ".join(_effects(usable, runs, scores, finals))
+        effects = _effect_cells(_effects(usable, runs, scores, finals))
         lines.append(f"| {letter.upper()} | {len(usable)} | {n} | {effects} |")
     if skipped:
         lines.append("")
@@ -223,12 +228,14 @@ def cell_effects(design: Design, runs, scores, finals) -> tuple[str, list[str]]:
         for pair in usable:
             cell, without, with_, seeds = pair
             effects = _effects([pair], runs, scores, finals)
-            upper = float(effects[0].split("[")[1].split(",")[1].rstrip("]"))
+            # the score's CI upper bound as the table prints it, so that a named harm is one
+            # the reader sees below 0.50
+            upper = round(effects[0][2], 2)
             if upper < 0.5 and len(seeds) >= MIN_HARM_SEEDS:
                 harms.append(f"{letter.upper()} on {cell} (`{without}` -> `{with_}`)")
             lines.append(
                 f"| {letter.upper()} | {cell} | `{without}` -> `{with_}` | {len(seeds)} "
-                f"| {' | '.join(effects)} |"
+                f"| {_effect_cells(effects)} |"
             )
     return "\n".join(lines), harms
 
