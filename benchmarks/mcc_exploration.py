@@ -78,14 +78,15 @@ def main() -> None:
     episodes = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
     noises = (("ou", 0.5), ("ou", 0.05), ("gaussian", 0.1))
     reached = {f"{k}_{s}": episodes_reaching_the_flag(k, s, episodes) for k, s in noises}
-    her = her_successes(max(1, episodes // 50))
+    her_episodes = max(1, episodes // 50)
+    her = her_successes(her_episodes)
     print(
         json.dumps(
             {
                 "task": "MountainCarContinuous-v0",
                 "episodes": episodes,
                 "reached": reached,
-                "her_future_k4": {"episodes": max(1, episodes // 50), **her},
+                "her_future_k4": {"episodes": her_episodes, **her},
             }
         )
     )

@@ -443,8 +443,6 @@ def test_a_cell_whose_warm_up_ends_no_episode_is_scored_from_its_measured_random
     """``random_policy.json`` (``python -m chapter_trl.report.random_policy``) gives cell A, whose
     warm-ups end no episode, its 0; cell B keeps its warm-up episodes' mean (0.0 in
     ``write_run``) although the file has an entry for it too."""
-    from chapter_trl.report import load_design
-
     _two_cell_design(tmp_path, "measured")
     for cell in "AB":
         for seed in range(2):

@@ -36,6 +36,7 @@ from chapter_trl.report.stats import (
     ragged_improvement,
     ragged_interval,
     ragged_log_ratio,
+    random_score_source,
 )
 from chapter_trl.runlog import atomic_write_text
 from chapter_trl.strategies import STRATEGIES, parse_strategy
@@ -522,11 +523,12 @@ def _random_score_text(cell: str, random: float | None, runs, measured: dict | N
     episode, where it comes from instead: the random policy measured over whole episodes, or
     nothing, which leaves the cell unscored; or that the cell has no run yet."""
     cell_runs = [r for (c, _, _), r in runs.items() if c == cell]
+    source = random_score_source(cell_runs, measured)
     if not cell_runs:
         return f"{cell} (no run yet)"
-    if any(r.random_returns for r in cell_runs) or cell_runs[0].summary["metric"] == "success":
+    if source in ("success", "warm-up"):
         return f"{cell} {random:.1f}"
-    if random is not None:
+    if source == "measured":
         return (
             f"{cell} {random:.1f} (no episode ended in the warm-up: the mean of "
             f"{measured['episodes']} whole episodes of the uniform random policy, "

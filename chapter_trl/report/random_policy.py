@@ -26,6 +26,7 @@ from chapter_trl.envs import make_gym_env
 from chapter_trl.envs.tasks import get_task
 from chapter_trl.machine import cpu_info
 from chapter_trl.report.io import RANDOM_POLICY_FILE, load_design, load_runs, read_random_policy
+from chapter_trl.report.stats import random_score_source
 from chapter_trl.runlog import atomic_write_text
 
 
@@ -48,12 +49,13 @@ def random_returns(task_name: str, episodes: int, seed: int = 0) -> tuple[list[f
 
 
 def unscored_cells(study_dir: Path) -> list[str]:
-    """The cells with finished runs none of whose warm-ups ended an episode."""
+    """The cells with finished runs but no random-policy score short of a measurement
+    (``random_score_source``): no episode ended in their warm-ups, and they are not success-rate
+    cells."""
     design = load_design(Path(study_dir))
     runs, _ = load_runs(Path(study_dir), design)
-    with_runs = {c for c, _, _ in runs}
-    with_episodes = {c for (c, _, _), r in runs.items() if r.random_returns}
-    return [c for c in design.cells if c in with_runs - with_episodes]
+    by_cell = {c: [r for (cell, _, _), r in runs.items() if cell == c] for c in design.cells}
+    return [c for c, rs in by_cell.items() if rs and random_score_source(rs) is None]
 
 
 def measure(study_dir: Path, cells: list[str], episodes: int, seed: int) -> dict[str, dict]:

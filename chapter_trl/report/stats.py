@@ -73,16 +73,28 @@ def cell_stats(design: Design, runs, unit: str) -> dict[str, dict[str, CellStat 
     return table
 
 
+def random_score_source(cell_runs: list[Run], measured: dict | None = None) -> str | None:
+    """Where a cell's random-policy score comes from, in this order: "success" (0 on
+    success-rate tasks), "warm-up" (the episodes the runs' uniform-random warm-ups ended),
+    "measured" (the cell's random policy over whole episodes, ``random_policy.json``); None
+    without runs or without either source (the cell is then unscored)."""
+    if not cell_runs:
+        return None
+    if cell_runs[0].summary["metric"] == "success":
+        return "success"
+    if any(r.random_returns for r in cell_runs):
+        return "warm-up"
+    return "measured" if measured else None
+
+
 def random_score(cell_runs: list[Run], measured: dict | None = None) -> float | None:
-    """0 on success-rate tasks; else the mean return of the episodes the runs' uniform-random
-    warm-ups ended, pooled; where they ended none, the cell's ``measured`` random policy
-    (``random_policy.json``); None without either."""
-    if cell_runs and cell_runs[0].summary["metric"] == "success":
+    """The random policy's score from ``random_score_source``'s source; None without one."""
+    source = random_score_source(cell_runs, measured)
+    if source == "success":
         return 0.0
-    pooled = [x for r in cell_runs for x in r.random_returns]
-    if pooled:
-        return float(np.mean(pooled))
-    return float(measured["mean_return"]) if measured and cell_runs else None
+    if source == "warm-up":
+        return float(np.mean([x for r in cell_runs for x in r.random_returns]))
+    return float(measured["mean_return"]) if source == "measured" else None
 
 
 def normalised_auc(run: Run, random: float, points: int = 201) -> float:
