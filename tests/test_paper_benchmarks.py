@@ -99,3 +99,45 @@ def test_avx2_hold_reaches_torch_and_numpys_openblas():
         check=True,
     ).stdout.split()
     assert out == ["AVX2", "Haswell"]
+
+
+def test_actor_saturation_cuts_a_study_run_and_reads_a_saturated_actor_and_pers_mass(tmp_path):
+    """benchmarks/actor_saturation.py: the cut config keeps the full run's beta schedule, and
+    the probe reads an actor pushed past tanh's range (every action at -1, derivative 0) and the
+    flags' share of PER's sampling mass, (p + eps)^alpha summed, from the restored run."""
+    import actor_saturation as sat
+    import torch
+    from omegaconf import OmegaConf
+
+    from chapter_trl.algos.ddpg import make_agent
+    from chapter_trl.loop import expected_updates, train
+
+    study = sat.study_run("p", 0)
+    cfg = sat.opening_config(study, 320, tmp_path / "p")
+    full = OmegaConf.load(study / "config.yaml")
+    assert cfg.total_frames == 320 and cfg.replay.beta_steps == expected_updates(full) > 290_000
+    train(cfg, make_agent)
+    run = sat.restore(cfg)
+    try:
+        n = len(run.rb)
+        assert n == 320
+        linear = [
+            m for m in run.agent.loss.actor_network.modules() if isinstance(m, torch.nn.Linear)
+        ]
+        with torch.no_grad():
+            linear[-1].weight.zero_()
+            linear[-1].bias.fill_(-20.0)
+        flags = torch.tensor([3, 7])
+        run.rb.storage._storage["next", "terminated"][flags] = True
+        run.rb.update_priority(torch.arange(n), torch.ones(n))
+        run.rb.update_priority(flags, torch.full((2,), 10.0))
+        out = sat.probe(run)
+    finally:
+        sat.close(run)
+    assert out["saturated"] == 1.0 and out["pre_tanh_positive"] == 0.0
+    assert out["pre_tanh_abs_median"] == 20.0 and out["tanh_grad_median"] == 0.0
+    alpha, eps = cfg.replay.alpha, cfg.replay.eps
+    flag_mass = 2 * (10 + eps) ** alpha
+    share = flag_mass / (flag_mass + (n - 2) * (1 + eps) ** alpha)
+    assert out["flag_transitions"] == 2 and out["flag_buffer_share"] == pytest.approx(2 / n, 1e-3)
+    assert out["flag_priority_share"] == pytest.approx(share, rel=2e-3)
