@@ -1,6 +1,7 @@
 """The benchmarks' own logic: the PER and CER papers' small experiments (benchmarks/cliffwalk.py,
 benchmarks/cer_gridworld.py; their tasks and learners are what the papers describe, checked on
-small sizes), throughput.py's resume keys and env_step.py's variants."""
+small sizes), throughput.py's resume keys, env_step.py's variants and actor_saturation.py's
+cut and probe."""
 
 import sys
 from pathlib import Path
