@@ -20,7 +20,10 @@ What it gave (10,000 frames, seed 0, Intel Xeon; each eval equal to the study ru
 pre-tanh median |0.014|, no action saturated; `p` 14.4 and `h` 13.2, every action +1 (full
 throttle right) and tanh's derivative 0 on every state, while the critic's dQ/da points back on
 60% (`p`) and 46% (`h`) of them. Under `p` the buffer's 2 flag transitions hold 0.24% of the
-sampling mass, 12x their share.
+sampling mass, 12x their share. Seed 1 at 20,000 frames (``20000 baseline p --seed 1``, whose
+`p` run still returned -0.07 at 10k): `baseline` 0.076 (2.7% of actions saturated), `p` 14.1,
+every action +1, derivative 0, the critic pointing back on 49%; its one flag transition holds
+23x its share of the mass.
 
     python benchmarks/actor_saturation.py [frames] [strategy ...] [--seed N]
         (default 20000 baseline p h, seed 0: ~3 min a strategy on one core; one JSON line)
