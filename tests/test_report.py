@@ -626,6 +626,36 @@ def test_the_report_is_the_same_every_time_it_is_made(study):
     assert write_report(study).read_text() == first
 
 
+def _record_cpu(folder: Path, model: str, isa: list[str]) -> None:
+    path = folder / "summary.json"
+    summary = json.loads(path.read_text())
+    summary["cpu"] = {"model": model, "isa": isa, "torch_capability": "AVX2", "blas": "mkl"}
+    path.write_text(json.dumps(summary))
+
+
+def test_the_report_counts_each_cells_runs_per_cpu_kind(study):
+    """Cell A's three baseline seeds ran on two CPU kinds and its c seeds recorded none (runs
+    from before the summary had ``cpu``): the table counts each, and lists each kind's ISA."""
+    folders = {f.name[: -len("-000000000000")]: f for f in (study / "runs").iterdir()}
+    _record_cpu(folders["A-baseline-s0"], "Intel Xeon", ["avx2", "amx_tile"])
+    _record_cpu(folders["A-baseline-s1"], "Intel Xeon", ["avx2", "amx_tile"])
+    _record_cpu(folders["A-baseline-s2"], "AMD EPYC", ["avx2"])
+    for strategy in ("baseline", "c", "h", "ch"):
+        for seed in range(3 if strategy != "ch" else 2):
+            _record_cpu(folders[f"B-goal-{strategy}-s{seed}"], "AMD EPYC", ["avx2"])
+    text = write_report(study).read_text()
+    section = text.split("## Machines")[1].split("## Missing")[0]
+    rows = {
+        line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+        for line in section.splitlines()
+        if line.startswith("| ") and not line.startswith(("| cell", "| ---"))
+    }
+    assert "| cell | Intel Xeon | AMD EPYC | not recorded |" in section
+    assert rows == {"A": ["2", "1", "3"], "B-goal": ["0", "11", "0"]}
+    assert "- Intel Xeon: ISA avx2, amx_tile; torch dispatch AVX2; BLAS mkl." in section
+    assert "- AMD EPYC: ISA avx2; torch dispatch AVX2; BLAS mkl." in section
+
+
 @pytest.fixture(autouse=True)
 def _fewer_bootstrap_draws(monkeypatch):
     """The report's bootstraps at 200 draws (2,000 in a real report): the tests check what the

@@ -584,6 +584,59 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
     ]
 
 
+UNRECORDED = "not recorded"  # runs from before the summary recorded its CPU
+
+
+def _cpu_field(value) -> str:
+    """A recorded CPU field as text: a list of ISA flags joined, anything else as it is."""
+    return ", ".join(value) if isinstance(value, list) else str(value)
+
+
+def machines_section(design: Design, runs) -> list[str]:
+    """Per cell, how many of its runs ran on each CPU kind, as each run's summary records it
+    (``chapter_trl.machine.cpu_info``): the same seed gives another trajectory on another CPU
+    kind, so a run reproduces only on its own kind, and a reader sees which cells mix kinds."""
+    kinds: dict[str, dict[str, list]] = {}  # CPU model -> field -> the values its runs record
+    counts: dict[str, dict[str, int]] = {}
+    for (cell, _, _), run in sorted(runs.items()):
+        cpu = run.summary.get("cpu")
+        model = cpu["model"] if cpu else UNRECORDED
+        for key, value in (cpu or {}).items():
+            values = kinds.setdefault(model, {}).setdefault(key, [])
+            if key != "model" and value not in values:
+                values.append(value)
+        per_cell = counts.setdefault(cell, {})
+        per_cell[model] = per_cell.get(model, 0) + 1
+    if not counts:
+        return []
+    models = [*kinds, *([UNRECORDED] if any(UNRECORDED in c for c in counts.values()) else [])]
+    lines = [
+        "## Machines",
+        "",
+        "Runs per CPU kind, from each run's `summary.json` (`cpu`). The same seed gives another "
+        "trajectory on another CPU kind (float rounding differs between BLAS paths), so a run "
+        "reproduces on its own kind only; the seeds of a cell are independent draws on any.",
+        "",
+        "| cell | " + " | ".join(models) + " |",
+        "| --- |" + " ---: |" * len(models),
+    ]
+    for cell in design.cells:
+        if cell in counts:
+            lines.append(
+                f"| {cell} | " + " | ".join(str(counts[cell].get(m, 0)) for m in models) + " |"
+            )
+    lines.append("")
+    labels = {"isa": "ISA", "torch_capability": "torch dispatch", "blas": "BLAS", "torch": "torch"}
+    for model, fields in kinds.items():
+        recorded = [
+            f"{label} {' or '.join(map(_cpu_field, fields[key]))}"
+            for key, label in labels.items()
+            if fields.get(key)
+        ]
+        lines.append(f"- {model}: {'; '.join(recorded)}.")
+    return [*lines, ""]
+
+
 def write_report(
     study_dir: Path,
     seed_table: Path | None = SEED_TABLE,
@@ -655,6 +708,7 @@ def write_report(
         parts += [sweep, ""]
     if bitflip is not None:
         parts += [bitflip_section(bitflip, fig_dir), ""]
+    parts += machines_section(design, runs)
     parts += ["## Missing", ""]
     parts += [f"- {m}" for m in missing] or ["Nothing: every cell has all its seeds."]
     if notes:
