@@ -626,6 +626,36 @@ def test_the_report_is_the_same_every_time_it_is_made(study):
     assert write_report(study).read_text() == first
 
 
+def test_an_aggregate_no_cell_can_fill_says_so_and_one_short_of_seeds_waits(tmp_path):
+    """The IQM over the 4 strategies without H: a design whose cells run only baseline and c
+    (a capacity sweep's) can never fill it and says so; a cell that runs all 4 with one seed
+    each waits for more runs."""
+    from chapter_trl.report.markdown import aggregate
+
+    four = ["baseline", "c", "p", "cp"]
+    for name, strategies in (("pairs", ["baseline", "c"]), ("four", four)):
+        root = tmp_path / name
+        root.mkdir()
+        cell = {"recipe": "dqn", "task": "A", "strategies": strategies, "seeds": 3}
+        OmegaConf.save(
+            OmegaConf.create({"name": name, "cells": {"A": {**cell, "overrides": []}}}),
+            root / "study.yaml",
+        )
+        for strategy in strategies:
+            write_run(root, "A", strategy, 0, converged_at=200, eval_curve=[(200, 1.0)])
+        design = load_design(root)
+        runs, _ = load_runs(root, design)
+        scores, _ = normalised_scores(design, runs)
+        text = aggregate(design, runs, scores, root)
+        section = text.split("strategies without H")[1]
+        if name == "pairs":
+            expected = "Cells: none (no cell of the study runs all of `baseline`, `c`, `p`, `cp`)."
+            assert expected in section
+            assert "Not enough runs yet" not in text
+        else:
+            assert "Cells: A." in section and "Not enough runs yet" in section
+
+
 def _record_cpu(folder: Path, model: str, isa: list[str]) -> None:
     path = folder / "summary.json"
     summary = json.loads(path.read_text())

@@ -271,7 +271,11 @@ def aggregate(design: Design, runs, scores, fig_dir: Path, group: str = "") -> s
                     [[scores[(c, strategy, s)] for c in group_cells] for s in seeds]
                 )
         out += [f"### IQM of the normalised score: {title}" + (f", {group}" if group else ""), ""]
-        out.append(f"Cells: {', '.join(group_cells) or 'none'}.")
+        if not group_cells:  # the design itself has none: no run will fill it
+            names = ", ".join(f"`{s}`" for s in strategies)
+            out += [f"Cells: none (no cell of the study runs all of {names}).", ""]
+            continue
+        out.append(f"Cells: {', '.join(group_cells)}.")
         if not score_dict:
             out += ["Not enough runs yet (each strategy needs 2+ seeds in every cell).", ""]
             continue
