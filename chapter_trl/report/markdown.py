@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -262,19 +263,19 @@ def aggregate(design: Design, runs, scores, fig_dir: Path, group: str = "") -> s
     out = []
     for title, group_cells, strategies in groups:
         group_cells = [c for c in group_cells if all(design.applies(c, s) for s in strategies)]
-        score_dict = {}
-        for strategy in strategies:
-            seeds = _common_seeds([(c, strategy) for c in group_cells], runs)
-            seeds = [s for s in seeds if all((c, strategy, s) in scores for c in group_cells)]
-            if len(seeds) >= 2 and group_cells:
-                score_dict[strategy] = np.array(
-                    [[scores[(c, strategy, s)] for c in group_cells] for s in seeds]
-                )
         out += [f"### IQM of the normalised score: {title}" + (f", {group}" if group else ""), ""]
         if not group_cells:  # the design itself has none: no run will fill it
             names = ", ".join(f"`{s}`" for s in strategies)
             out += [f"Cells: none (no cell of the study runs all of {names}).", ""]
             continue
+        score_dict = {}
+        for strategy in strategies:
+            seeds = _common_seeds([(c, strategy) for c in group_cells], runs)
+            seeds = [s for s in seeds if all((c, strategy, s) in scores for c in group_cells)]
+            if len(seeds) >= 2:
+                score_dict[strategy] = np.array(
+                    [[scores[(c, strategy, s)] for c in group_cells] for s in seeds]
+                )
         out.append(f"Cells: {', '.join(group_cells)}.")
         if not score_dict:
             out += ["Not enough runs yet (each strategy needs 2+ seeds in every cell).", ""]
@@ -601,16 +602,16 @@ def machines_section(design: Design, runs) -> list[str]:
     (``chapter_trl.machine.cpu_info``): the same seed gives another trajectory on another CPU
     kind, so a run reproduces only on its own kind, and a reader sees which cells mix kinds."""
     kinds: dict[str, dict[str, list]] = {}  # CPU model -> field -> the values its runs record
-    counts: dict[str, dict[str, int]] = {}
+    counts: dict[str, Counter] = {}
     for (cell, _, _), run in sorted(runs.items()):
         cpu = run.summary.get("cpu")
         model = cpu["model"] if cpu else UNRECORDED
-        for key, value in (cpu or {}).items():
-            values = kinds.setdefault(model, {}).setdefault(key, [])
-            if key != "model" and value not in values:
-                values.append(value)
-        per_cell = counts.setdefault(cell, {})
-        per_cell[model] = per_cell.get(model, 0) + 1
+        if cpu:
+            fields = kinds.setdefault(model, {})
+            for key, value in cpu.items():
+                if key != "model" and value not in fields.setdefault(key, []):
+                    fields[key].append(value)
+        counts.setdefault(cell, Counter())[model] += 1
     if not counts:
         return []
     models = [*kinds, *([UNRECORDED] if any(UNRECORDED in c for c in counts.values()) else [])]
@@ -626,9 +627,7 @@ def machines_section(design: Design, runs) -> list[str]:
     ]
     for cell in design.cells:
         if cell in counts:
-            lines.append(
-                f"| {cell} | " + " | ".join(str(counts[cell].get(m, 0)) for m in models) + " |"
-            )
+            lines.append(f"| {cell} | " + " | ".join(str(counts[cell][m]) for m in models) + " |")
     lines.append("")
     labels = {"isa": "ISA", "torch_capability": "torch dispatch", "blas": "BLAS", "torch": "torch"}
     for model, fields in kinds.items():
