@@ -49,18 +49,24 @@ def bitflip_budget(
     return int(round(frames_per_bit * n * growth ** max(0.0, (n - 40) / 10), -3))
 
 
+def design_budgets(ns, frames_per_bit: int, growth: float) -> dict[int, int]:
+    """Each n of the sweep (the default design and whatever n this command adds to it) and its
+    budget under this command's budget rule."""
+    return {n: bitflip_budget(n, frames_per_bit, growth) for n in sorted({*BITFLIP_NS, *ns})}
+
+
 def write_design(out: Path, ns, seeds, frames_per_bit: int, growth: float) -> Path:
     """``<out>.design.json``: the sweep (the default design and whatever n and seeds this command
     adds to it), each n's budget under this command's budget rule."""
-    ns = sorted({*BITFLIP_NS, *ns})
+    budgets = design_budgets(ns, frames_per_bit, growth)
     design = {
         "command": "python benchmarks/bitflip.py",
-        "ns": ns,
+        "ns": list(budgets),
         "seeds": sorted({*BITFLIP_SEEDS, *seeds}),
         "methods": STRATEGIES,
         "frames_per_bit": frames_per_bit,
         "growth": growth,
-        "budgets": {str(n): bitflip_budget(n, frames_per_bit, growth) for n in ns},
+        "budgets": {str(n): frames for n, frames in budgets.items()},
     }
     path = out.with_suffix(".design.json")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -173,8 +179,11 @@ def main() -> None:
             for name in STRATEGIES
         ]
         print(f"{n:>4} {frames:>8}" + "".join(f"{c:>26}" for c in cells))
+    # the figure is Figure 1 over the whole sweep, not only this command's n: a run of one n
+    # must not redraw the committed figure with that n alone
+    sweep = design_budgets(args.ns, args.frames_per_bit, args.growth)
     figure = bitflip_figure(
-        [r for r in results.rows if budgets.get(r["n"]) == r["budget_frames"]],
+        [r for r in results.rows if sweep.get(r["n"]) == r["budget_frames"]],
         args.out.with_suffix(".png"),
     )
     print(f"figure: {figure}")

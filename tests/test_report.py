@@ -305,6 +305,34 @@ def test_bitflip_section_shows_the_sweeps_budgets_and_lists_what_has_not_run(tmp
     assert (tmp_path / "bitflip.png").exists()
 
 
+def test_bitflip_run_of_one_n_draws_figure_1_over_the_whole_sweep(tmp_path, monkeypatch):
+    """``bitflip.py --ns 50`` (what a session runs to add seeds) used to redraw the committed
+    ``bitflip.png`` with n = 50 alone. The figure takes every n of the sweep at its budget; runs
+    at an earlier budget rule stay out of it."""
+    bitflip = _benchmark("bitflip")
+    rows = [
+        {"n": n, "strategy": "h", "seed": 0, "budget_frames": bitflip.bitflip_budget(n)}
+        | {"success": 0.95, "frames_to_0.9": 1000}
+        for n in (10, 20, 50)
+    ] + [{"n": 50, "strategy": "h", "seed": 1, "budget_frames": 250_000, "success": 0.3}]
+    out = tmp_path / "bitflip.jsonl"
+    out.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    drawn = {}
+
+    def figure(rows, path):
+        drawn["rows"] = rows
+        return path
+
+    monkeypatch.setattr(bitflip, "bitflip_figure", figure)
+    monkeypatch.setattr("sys.argv", ["bitflip.py", "--ns", "50", "--report", "--out", str(out)])
+    bitflip.main()
+    assert sorted((r["n"], r["budget_frames"]) for r in drawn["rows"]) == [
+        (10, 25_000),
+        (20, 50_000),
+        (50, 375_000),
+    ]
+
+
 def test_per_runs_get_an_importance_weight_figure(tmp_path):
     design = {
         "name": "weights",
