@@ -23,7 +23,9 @@ throttle right) and tanh's derivative 0 on every state, while the critic's dQ/da
 sampling mass, 12x their share. Seed 1 at 20,000 frames (``20000 baseline p --seed 1``, whose
 `p` run still returned -0.07 at 10k): `baseline` 0.076 (2.7% of actions saturated), `p` 14.1,
 every action +1, derivative 0, the critic pointing back on 49%; its one flag transition holds
-23x its share of the mass.
+23x its share of the mass. Seed 2 (``20000 baseline p --seed 2``, AMD EPYC), whose `p` run is the
+one of three that learned (converged at 40k): `p` 0.157, 0.6% of actions saturated, derivative
+0.98, so the actor could still follow the critic (pointing back on 60%); `baseline` 1.24.
 
     python benchmarks/actor_saturation.py [frames] [strategy ...] [--seed N]
         (default 20000 baseline p h, seed 0: ~3 min a strategy on one core; one JSON line)
