@@ -59,6 +59,24 @@ def test_throughput_rerun_skips_a_row_that_ran_more_frames_than_planned():
     assert throughput.key(old_row) != throughput.key(plan)
 
 
+def test_throughput_rerun_measures_again_on_another_cpu_kind_of_the_same_name():
+    """A row from a Zen 2 (AVX2) is not done on a Zen 5 (AVX-512): both call themselves "AMD
+    EPYC", and the report tables them apart; a row from the same CPU, or held to the same ISA,
+    is done."""
+    import throughput
+
+    zen2 = {"model": "AMD EPYC", "isa": ["avx2"], "torch_capability": "AVX2"}
+    zen5 = {"model": "AMD EPYC", "isa": ["avx2", "avx512f"], "torch_capability": "AVX512"}
+    plan = {"round": 0, "section": "dqn", "lib": "ours", "n_envs": 1, "frames": 20_000}
+    assert throughput.key({**plan, "cpu": zen2}) != throughput.key({**plan, "cpu": zen5})
+    assert throughput.key({**plan, "cpu": zen5, "fps": 1.0}) == throughput.key(
+        {**plan, "cpu": zen5}
+    )
+    held = {**plan, "cpu": zen5, "isa": "avx2"}
+    assert throughput.key(held) == throughput.key({**held, "fps": 1.0})
+    assert throughput.key(held) != throughput.key({**plan, "cpu": zen5})
+
+
 def test_env_step_compares_the_numpy_goal_step_with_the_torch_one_on_the_same_episodes():
     """benchmarks/env_step.py's Pendulum-v1-goal peer is the same env with its goal functions in
     torch (the class's own left array-generic), and both step the same episodes."""

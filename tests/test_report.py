@@ -684,10 +684,14 @@ def test_an_aggregate_no_cell_can_fill_says_so_and_one_short_of_seeds_waits(tmp_
             assert "Cells: A." in section and "Not enough runs yet" in section
 
 
-def _record_cpu(folder: Path, model: str, isa: list[str]) -> None:
+def _record_cpu(
+    folder: Path, model: str, isa: list[str], dispatch: str = "AVX2", blas: str | None = "mkl"
+) -> None:
     path = folder / "summary.json"
     summary = json.loads(path.read_text())
-    summary["cpu"] = {"model": model, "isa": isa, "torch_capability": "AVX2", "blas": "mkl"}
+    summary["cpu"] = {"model": model, "isa": isa, "torch_capability": dispatch}
+    if blas:  # summaries from before the BLAS was recorded have no "blas"
+        summary["cpu"]["blas"] = blas
     path.write_text(json.dumps(summary))
 
 
@@ -712,6 +716,25 @@ def test_the_report_counts_each_cells_runs_per_cpu_kind(study):
     assert rows == {"A": ["2", "1", "3"], "B-goal": ["0", "11", "0"]}
     assert "- Intel Xeon: ISA avx2, amx_tile; torch dispatch AVX2; BLAS mkl." in section
     assert "- AMD EPYC: ISA avx2; torch dispatch AVX2; BLAS mkl." in section
+
+
+def test_two_cpus_of_one_name_but_other_arithmetic_are_two_kinds(study):
+    """The name "AMD EPYC" covers a Zen 2 (AVX2) and a Zen 5 (AVX-512, torch dispatching
+    AVX512): a run reproduces on one of them only, so the table counts them apart and names each
+    by the fields that differ; a model with one kind keeps its bare name. A run that did not
+    record its BLAS is not a third kind."""
+    folders = {f.name[: -len("-000000000000")]: f for f in (study / "runs").iterdir()}
+    _record_cpu(folders["A-baseline-s0"], "AMD EPYC", ["avx2"])
+    _record_cpu(folders["A-baseline-s1"], "AMD EPYC", ["avx2", "avx512f"], "AVX512")
+    _record_cpu(folders["A-baseline-s2"], "AMD EPYC", ["avx2", "avx512f"], "AVX512")
+    _record_cpu(folders["A-c-s0"], "Intel Xeon", ["avx2", "avx512f"], "AVX512")
+    _record_cpu(folders["A-c-s1"], "AMD EPYC", ["avx2"], blas=None)
+    section = write_report(study).read_text().split("## Machines")[1].split("## Missing")[0]
+    header = "| cell | AMD EPYC (avx2; AVX2) | AMD EPYC (avx2, avx512f; AVX512) | Intel Xeon |"
+    assert header + " not recorded |" in section
+    assert "| A | 2 | 2 | 1 | 1 |" in section
+    zen5 = "- AMD EPYC (avx2, avx512f; AVX512): ISA avx2, avx512f; torch dispatch AVX512;"
+    assert zen5 in section
 
 
 @pytest.fixture(autouse=True)
