@@ -344,8 +344,9 @@ def key(m: dict) -> tuple:
     more than planned) beside the planned ones, and are keyed on the plan; a row from before
     ``planned_frames`` was stored keys on what it ran, and so is measured again."""
     frames = m.get("planned_frames", m["frames"])
-    # measured again on another CPU kind: the report's, not the CPU's name alone (one name,
-    # "AMD EPYC", covers a Zen 2 with AVX2 and a Zen 5 with AVX-512)
+    # measured again on another CPU kind, the one this script's tables group by (machine_label),
+    # not the CPU's name alone (one name, "AMD EPYC", covers a Zen 2 with AVX2 and a Zen 5 with
+    # AVX-512)
     machine = machine_label(m)
     return (m["round"], m["section"], m["lib"], m["n_envs"], m.get("variant"), frames, machine)
 
