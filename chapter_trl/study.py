@@ -25,6 +25,7 @@ import signal
 import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -158,8 +159,11 @@ def finished(run_dir: Path) -> bool:
     return path.exists() and not json.loads(path.read_text()).get("stopped_early")
 
 
-def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
-    """Train one job of ``study`` unless it is done; a one-line account of what happened."""
+def run_job(
+    study: DictConfig, cell: str, strategy: str, seed: int, start_before: str | None = None
+) -> str:
+    """Train one job of ``study`` unless it is done, or it would start (or resume) at or after
+    ``start_before`` (see ``start_deadline``); a one-line account of what happened."""
     all_cells = cells(study)
     if cell not in all_cells:
         raise ConfigError(
@@ -183,6 +187,8 @@ def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
             if not (run_dir / "learning_curve.png").exists():  # not committed, or never drawn
                 replot(run_dir)
             return f"{job}: finished earlier, skipped ({run_dir})"
+        if past(start_before):
+            return f"{job}: not started, past start_before={start_before}"
         resumed = ""
         if (run_dir / POINTER).exists():
             resumed = f", resumed at frame {json.loads((run_dir / POINTER).read_text())['frames']}"
@@ -195,6 +201,28 @@ def run_job(study: DictConfig, cell: str, strategy: str, seed: int) -> str:
         _STOP["requested"] = True
     state = "stopped" if summary["stopped_early"] else "done"
     return f"{job}: {state}{resumed}, {summary['frames']} frames ({run_dir})"
+
+
+def start_deadline(value) -> datetime:
+    """``start_before``: the time after which a study starts no job (nor resumes one); the jobs
+    running then finish. A study sized to a session (a run of about an hour, a session of three)
+    is started with ``start_before=$(date -d '+95 min' -Iminutes)`` and ends with whole runs,
+    where a stop signal would leave them checkpointed midway (resumable only on a machine that
+    keeps the git-ignored checkpoints). An ISO 8601 date and time; without an offset, the local
+    time of the machine that runs the job."""
+    try:
+        when = datetime.fromisoformat(str(value))  # str: hydra reads 20261220 as a number
+    except ValueError:
+        raise ConfigError(
+            f"start_before={value!r} is not a time; it must be an ISO 8601 date and time, such "
+            "as 2026-12-20T18:30 (local time) or 2026-12-20T18:30+00:00"
+        ) from None
+    return when if when.tzinfo is not None else when.astimezone()
+
+
+def past(start_before) -> bool:
+    """Whether a study given ``start_before`` (None: no such time) starts no more jobs."""
+    return start_before is not None and datetime.now(UTC) >= start_deadline(start_before)
 
 
 # A stop signal ends a study gently: every running run checkpoints (the loop's StopRequest), no

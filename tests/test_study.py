@@ -292,6 +292,39 @@ def test_committed_study_runs_keep_their_names(name, folder):
     assert Path(run.run_dir).name == folder.name
 
 
+def test_no_job_starts_at_or_after_start_before(tmp_path):
+    """A job that starts before ``start_before`` trains to the end of its budget; from then on
+    a finished run is still reported as finished, and any other job does not start."""
+    from datetime import UTC, datetime, timedelta
+
+    study = study_config("smoke", [f"study.dir={tmp_path / 'study'}"]).study
+    now = datetime.now(UTC)
+    later = (now + timedelta(hours=1)).isoformat()
+    earlier = (now - timedelta(minutes=1)).isoformat()
+    assert ": done, 2048 frames" in run_job(study, "CartPole-v1", "baseline", 0, later)
+    assert "finished earlier, skipped" in run_job(study, "CartPole-v1", "baseline", 0, earlier)
+    line = run_job(study, "CartPole-v1", "c", 0, earlier)
+    assert line == f"CartPole-v1 c seed 0: not started, past start_before={earlier}"
+    assert [r.name.rsplit("-", 1)[0] for r in _runs(tmp_path)] == ["CartPole-v1-baseline-s0"]
+    naive_local = (datetime.now() - timedelta(minutes=1)).isoformat(timespec="minutes")
+    assert "not started" in run_job(study, "CartPole-v1", "c", 1, naive_local)
+    with pytest.raises(ConfigError, match=r"start_before='18:30' is not a time.*ISO 8601"):
+        run_job(study, "CartPole-v1", "c", 1, "18:30")
+
+
+def test_the_study_app_checks_start_before_and_says_what_it_left(tmp_path):
+    bad = _study(tmp_path, "start_before=tomorrow")
+    out, _ = bad.communicate(timeout=120)
+    assert bad.returncode != 0 and "start_before='tomorrow' is not a time" in out, out[-3000:]
+    assert not (tmp_path / "study").exists()  # refused before any job
+    proc = _study(tmp_path, "start_before=2026-01-01T00:00", "hydra.launcher.n_jobs=1")
+    out, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, out[-3000:]
+    assert out.count("not started, past start_before=2026-01-01T00:00") == 4
+    assert "no job started after it; the same command with a later start_before" in out
+    assert _runs(tmp_path) == []
+
+
 def test_a_failing_job_says_so_at_once_and_the_study_fails(tmp_path):
     # hydra keeps a failed job's error until the whole sweep ends; each job prints it when it fails
     proc = _study(tmp_path, "seed=0", "++study.run.optim.lr=-1")

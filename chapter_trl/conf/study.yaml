@@ -12,6 +12,8 @@ defaults:
 seed: null
 cell: null
 strategy: null
+# no job starts (or resumes) at or after this ISO 8601 time; running ones finish (chapter_trl/study.py: start_deadline)
+start_before: null
 
 hydra:
   mode: MULTIRUN

@@ -12,17 +12,26 @@ import sys
 
 import hydra
 
-from chapter_trl.study import run_job, stop_on_signals, stopping
+from chapter_trl.config import ConfigError
+from chapter_trl.study import past, run_job, start_deadline, stop_on_signals, stopping
 
 
 def main():
     """The sweep; a stop signal (SIGTERM, Ctrl-C) lets the running runs checkpoint, starts no
-    other, and ends the study with status 1 (the same command resumes it)."""
+    other, and ends the study with status 1 (the same command resumes it). ``start_before=``
+    a time starts no job from then on and lets the running ones finish (status 0)."""
     check_launcher_overrides(sys.argv[1:])
+    start_before = check_start_before(sys.argv[1:])
     stop_on_signals()
     sweep()
     if stopping():
         sys.exit("the study was stopped by a signal; the same command resumes it")
+    if past(start_before):
+        print(
+            f"start_before={start_before}: no job started after it; the same command with a "
+            "later start_before (or none) runs the rest",
+            flush=True,
+        )
 
 
 def check_launcher_overrides(args: list[str]) -> None:
@@ -42,11 +51,26 @@ def check_launcher_overrides(args: list[str]) -> None:
                 )
 
 
+def check_start_before(args: list[str]) -> str | None:
+    """The ``start_before=`` of the command line, checked before any job starts."""
+    value = None
+    for arg in args:
+        key, _, text = arg.lstrip("+~").partition("=")
+        if key == "start_before":
+            value = None if text in ("", "null") else text.strip("'\"")
+    if value is not None:
+        try:
+            start_deadline(value)
+        except ConfigError as err:
+            sys.exit(f"error: {err}")
+    return value
+
+
 @hydra.main(config_path="../conf", config_name="study", version_base="1.3")
 def sweep(cfg):
     stop_on_signals()  # in this job's process: a joblib worker, or the launching process itself
     try:
-        line = run_job(cfg.study, cfg.cell, cfg.strategy, cfg.seed)
+        line = run_job(cfg.study, cfg.cell, cfg.strategy, cfg.seed, cfg.start_before)
     except Exception as err:
         # hydra's launchers keep a failed job's error until the sweep ends: say it now
         print(
