@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
@@ -295,8 +296,6 @@ def test_committed_study_runs_keep_their_names(name, folder):
 def test_no_job_starts_at_or_after_start_before(tmp_path):
     """A job that starts before ``start_before`` trains to the end of its budget; from then on
     a finished run is still reported as finished, and any other job does not start."""
-    from datetime import UTC, datetime, timedelta
-
     study = study_config("smoke", [f"study.dir={tmp_path / 'study'}"]).study
     now = datetime.now(UTC)
     later = (now + timedelta(hours=1)).isoformat()
@@ -310,6 +309,15 @@ def test_no_job_starts_at_or_after_start_before(tmp_path):
     assert "not started" in run_job(study, "CartPole-v1", "c", 1, naive_local)
     with pytest.raises(ConfigError, match=r"start_before='18:30' is not a time.*ISO 8601"):
         run_job(study, "CartPole-v1", "c", 1, "18:30")
+
+
+@pytest.mark.parametrize("value", ["0", "two"])
+def test_the_study_app_refuses_a_bad_n_jobs_before_any_job(tmp_path, value):
+    proc = _study(tmp_path, f"++hydra.launcher.n_jobs={value}")
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode != 0, out[-3000:]
+    assert f"hydra.launcher.n_jobs='{value}' is not allowed; it must be a positive" in out
+    assert not (tmp_path / "study").exists()
 
 
 def test_the_study_app_checks_start_before_and_says_what_it_left(tmp_path):

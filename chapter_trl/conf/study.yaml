@@ -12,7 +12,8 @@ defaults:
 seed: null
 cell: null
 strategy: null
-# no job starts (or resumes) at or after this ISO 8601 time; running ones finish (chapter_trl/study.py: start_deadline)
+# an ISO 8601 time from which no job starts (or resumes); running ones finish
+# (chapter_trl/study.py: start_deadline)
 start_before: null
 
 hydra:

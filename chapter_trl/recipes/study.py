@@ -37,33 +37,38 @@ def main():
 def check_launcher_overrides(args: list[str]) -> None:
     """What hydra's launcher would only reject after the sweep starts, with a raw error:
     ``hydra.launcher.n_jobs=0`` (joblib: a positive count, or -1 for every core)."""
-    for arg in args:
-        key, _, value = arg.lstrip("+~").partition("=")
-        if key == "hydra.launcher.n_jobs":
-            try:
-                ok = int(value) != 0
-            except ValueError:
-                ok = False
-            if not ok:
-                sys.exit(
-                    f"error: hydra.launcher.n_jobs={value!r} is not allowed; it must be a "
-                    "positive number of jobs at a time (or -1: one per core)"
-                )
+    for value in override_values(args, "hydra.launcher.n_jobs"):
+        try:
+            ok = int(value) != 0
+        except ValueError:
+            ok = False
+        if not ok:
+            sys.exit(
+                f"error: hydra.launcher.n_jobs={value!r} is not allowed; it must be a "
+                "positive number of jobs at a time (or -1: one per core)"
+            )
 
 
 def check_start_before(args: list[str]) -> str | None:
-    """The ``start_before=`` of the command line, checked before any job starts."""
-    value = None
-    for arg in args:
-        key, _, text = arg.lstrip("+~").partition("=")
-        if key == "start_before":
-            value = None if text in ("", "null") else text.strip("'\"")
+    """The ``start_before=`` of the command line (its last), checked before any job starts."""
+    values = override_values(args, "start_before")
+    value = None if not values or values[-1] in ("", "null") else values[-1].strip("'\"")
     if value is not None:
         try:
             start_deadline(value)
         except ConfigError as err:
             sys.exit(f"error: {err}")
     return value
+
+
+def override_values(args: list[str], key: str) -> list[str]:
+    """The values the command line gives ``key``, in order (``key=``, ``+key=``, ``++key=``)."""
+    values = []
+    for arg in args:
+        name, _, value = arg.lstrip("+~").partition("=")
+        if name == key:
+            values.append(value)
+    return values
 
 
 @hydra.main(config_path="../conf", config_name="study", version_base="1.3")
