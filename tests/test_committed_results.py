@@ -3,6 +3,7 @@ run folder of a study holds a summary of a finished run (a stopped or half-writt
 by a broad ``git add``, would be read by the report as a result)."""
 
 import json
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -21,6 +22,20 @@ def _committed(pattern: str) -> list[str]:
     return out.stdout.split()
 
 
+def _committed_now(pattern: str) -> list[str]:
+    """``_committed`` at import time (a parametrisation), empty outside a git checkout."""
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        return []
+    out = subprocess.run(
+        ["git", "ls-files", "--", f"benchmarks/results/{pattern}"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return out.stdout.split()
+
+
 def test_every_committed_run_folder_is_a_finished_run():
     # benchmarks/results/<study>/runs/<run>/...
     folders = {Path(*Path(f).parts[:5]) for f in _committed("benchmarks/results/*/runs/*")}
@@ -33,3 +48,45 @@ def test_every_committed_run_folder_is_a_finished_run():
         elif json.loads(summary.read_text()).get("stopped_early"):
             unfinished.append(f"{folder}: stopped early")
     assert not unfinished, unfinished
+
+
+def _made_by(report: Path) -> list[str]:
+    """The arguments of ``python -m chapter_trl.report`` that the report says made it."""
+    match = re.search(r"Made by `python -m chapter_trl\.report ([^`]+)`", report.read_text())
+    assert match, f"{report}: no 'Made by' command"
+    return match.group(1).split()
+
+
+REPORTS = sorted(str(Path(*Path(f).parts[:3])) for f in _committed_now("*/report.md"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("study", REPORTS)
+def test_every_committed_report_regenerates_byte_identical(study, tmp_path, monkeypatch):
+    """Each committed report is what the report code makes today from the committed run
+    folders, by the command its first lines name: a change to the statistics or the wording
+    that did not regenerate the reports fails here. Made in a copy (the studies it reads, their
+    figures and reports left out), so the checkout is not written; figures are compared by
+    name (their pixels depend on matplotlib's version)."""
+    from chapter_trl.report import main
+
+    committed = ROOT / study / "report.md"
+    args = _made_by(committed)
+    folders = [a for i, a in enumerate(args) if i == 0 or args[i - 1] == "--with"]
+    for folder in folders:
+        shutil.copytree(
+            ROOT / folder,
+            tmp_path / folder,
+            ignore=shutil.ignore_patterns("figures", "report.md", "wandb", "*.lock", "hydra"),
+        )
+    for i, arg in enumerate(args):
+        if i and args[i - 1] == "--bitflip":
+            for path in (Path(arg), Path(arg).with_suffix(".design.json")):
+                (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy(ROOT / path, tmp_path / path)
+    monkeypatch.chdir(tmp_path)
+    main(args)
+    made = tmp_path / study / "report.md"
+    assert made.read_text() == committed.read_text(), f"{study}/report.md differs: regenerate it"
+    figures = lambda root: sorted(p.name for p in (root / "figures").glob("*.png"))  # noqa: E731
+    assert figures(tmp_path / study) == figures(ROOT / study)

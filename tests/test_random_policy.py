@@ -64,7 +64,7 @@ def test_the_cli_without_cells_measures_nothing_when_no_cell_is_unscored(study_d
 
 
 def test_the_cli_without_cells_measures_the_cells_whose_warm_ups_ended_no_episode(study_dir):
-    from tests.test_report import write_run
+    from tests.helpers.study_folders import write_run
 
     folder = write_run(study_dir, CELL, "baseline", 0, converged_at=None, eval_curve=[(500, -30)])
     (folder / "logs/scalars/train/episode_length.csv").write_text("1,999\n")  # > its warm-up

@@ -22,9 +22,7 @@ from chapter_trl.report import (
     technique_effects,
     write_report,
 )
-
-BUDGET = 1000
-WARMUP = 100
+from tests.helpers.study_folders import BUDGET, WARMUP, write_run
 
 
 def binomial_coverage(n, k):
@@ -59,61 +57,6 @@ def test_median_interval_covers_as_often_as_it_says(n):
         hits += lo <= 1.0 <= hi
     se = math.sqrt(level * (1 - level) / trials)
     assert abs(hits / trials - level) < 3 * se, (hits / trials, level)
-
-
-def write_run(
-    root: Path,
-    cell,
-    strategy,
-    seed,
-    *,
-    converged_at,
-    eval_curve,
-    threshold=1.0,
-    episodes=40,
-    random_returns=(0.0, 0.0),
-    metric="return",
-    stopped=False,
-    tag="0",
-):
-    """A run folder as the loop writes it: config, summary, eval and train scalars."""
-    folder = root / "runs" / f"{cell}-{strategy}-s{seed}-{tag * 12}"
-    (folder / "logs" / "scalars" / "eval").mkdir(parents=True)
-    (folder / "logs" / "scalars" / "train").mkdir(parents=True)
-    OmegaConf.save(
-        OmegaConf.create({"total_frames": BUDGET, "collector": {"init_random_frames": WARMUP}}),
-        folder / "config.yaml",
-    )
-    summary = {
-        "task": cell,
-        "strategy": strategy,
-        "seed": seed,
-        "converged": converged_at is not None,
-        "episodes_to_convergence": None if converged_at is None else converged_at // 10,
-        "steps_to_convergence": converged_at,
-        "metric": metric,
-        "threshold": threshold,
-        "stopped_early": stopped,
-        "frames": BUDGET,
-        "episodes": episodes,
-    }
-    (folder / "summary.json").write_text(json.dumps(summary))
-    metric_file = "success_rate" if metric == "success" else "mean_return"
-    scalars = folder / "logs" / "scalars"
-    eval_rows = [(i + 1, f, s) for i, (f, s) in enumerate(eval_curve)]
-    (scalars / "eval" / "frames.csv").write_text("".join(f"{e},{f}\n" for e, f, _ in eval_rows))
-    (scalars / "eval" / f"{metric_file}.csv").write_text(
-        "".join(f"{e},{s}\n" for e, _, s in eval_rows)
-    )
-    # warm-up episodes of 50 frames (2 end within the 100 random frames), then a learnt one
-    returns = [*random_returns, 99.0]
-    (scalars / "train" / "episode_length.csv").write_text(
-        "".join(f"{i + 1},50\n" for i in range(len(returns)))
-    )
-    (scalars / "train" / "episode_return.csv").write_text(
-        "".join(f"{i + 1},{r}\n" for i, r in enumerate(returns))
-    )
-    return folder
 
 
 @pytest.fixture
@@ -384,20 +327,32 @@ def _run(curve, threshold=1.0):
     )
 
 
+def _flat(start: int, values) -> list[tuple[int, float]]:
+    """Evals every 100 frames from ``start``, one a value."""
+    return [(start + 100 * i, float(v)) for i, v in enumerate(values)]
+
+
 @pytest.mark.parametrize(
     "curve,stable,final",
     [
-        ([(100, 1.0), (200, 0.2), (300, 1.0), (400, 1.2)], 300, 1.2),  # a lucky first crossing
-        ([(100, 1.0), (200, 1.0)], 100, 1.0),  # above from the first eval on
-        ([(100, 1.0), (200, 0.5)], None, 0.5),  # fell back at the end: never stable
-        ([(100, 0.0), (200, 0.5), (300, 0.9)], None, 0.9),  # never reached
+        # a lucky first crossing, a dip, then a tail of 5 (K = 5 for <= 50 evals)
+        (_flat(100, [1.0, 0.2, 1.0, 1.2, 1.0, 1.0, 1.0]), 300, 1.0),
+        (_flat(100, [1.0] * 10), 100, 1.0),  # above from the first eval on: a long tail
+        (_flat(100, [0.5] * 9 + [1.0]), None, 1.0),  # one eval above, at the budget's edge
+        (_flat(100, [0.5] * 5 + [1.0] * 4), None, 1.0),  # a tail of 4: one short of K
+        (_flat(100, [1.0] * 5 + [0.5]), None, 0.5),  # fell back at the end: never stable
+        (_flat(100, [0.0, 0.5, 0.9]), None, 0.9),  # never reached
+        # 60 evals: K = ceil(10% of 60) = 6, so a tail of 5 is short and one of 6 is not
+        (_flat(100, [0.5] * 55 + [1.0] * 5), None, (0.5 + 5 * 1.0) / 6),
+        (_flat(100, [0.5] * 54 + [1.0] * 6), 100 + 100 * 54, 1.0),
     ],
 )
-def test_stable_convergence_and_final_score_on_hand_made_curves(curve, stable, final):
+def test_stable_convergence_needs_a_tail_on_hand_made_curves(curve, stable, final):
     run = _run(curve)
+    assert run.stable_tail() == max(5, math.ceil(len(curve) / 10))
     assert run.stable_step() == stable
     assert run.to_convergence("stable") == ((stable, False) if stable else (BUDGET, True))
-    assert run.final_score() == pytest.approx(final)  # the last 10% of <= 9 evals: the last one
+    assert run.final_score() == pytest.approx(final)
 
 
 def test_final_score_averages_the_last_tenth_of_the_evals():
@@ -414,45 +369,74 @@ def _two_cell_design(root, name):
 
 def _cell_effects_of_a_known_harm(root, seeds: int, cells=("A", "B")):
     """Runs of cells A (c helps in every seed) and B (c hurts in every seed), ``seeds`` each;
-    returns ``cell_effects``' per-cell rows (by cell) and harms."""
+    returns ``cell_effects``' per-cell rows (by cell) and comparisons."""
     from chapter_trl.report import cell_effects, final_scores
 
     _two_cell_design(root, "harm")
-    fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 1.0)]
+    fast, slow = [(200, 1.0), (400, 1.0)], [(200, 0.1), (800, 0.5)]
     helped, hurt = ("c", "baseline"), ("baseline", "c")
     for seed in range(seeds):
         jitter = [(f + seed, v) for f, v in fast]
         for cell in cells:
             quick, late = helped if cell == "A" else hurt
             write_run(root, cell, quick, seed, converged_at=200 + seed, eval_curve=jitter)
-            write_run(root, cell, late, seed, converged_at=800, eval_curve=slow)
+            write_run(root, cell, late, seed, converged_at=None, eval_curve=slow)
     design = load_design(root)
     runs, _ = load_runs(root, design)
     scores, randoms = normalised_scores(design, runs)
-    table, harms = cell_effects(design, runs, scores, final_scores(runs, randoms))
-    return {line.split("|")[2].strip(): line.split("|") for line in table.splitlines()[2:]}, harms
+    table, found = cell_effects(design, runs, scores, final_scores(runs, randoms))
+    return {line.split("|")[2].strip(): line.split("|") for line in table.splitlines()[2:]}, found
 
 
 def test_per_cell_effects_name_the_cell_where_a_technique_hurts(tmp_path):
     """Cell A: c helps in every seed; cell B: c hurts in every seed. The aggregate over both says
-    little; the per-cell table says which cell is which."""
-    rows, harms = _cell_effects_of_a_known_harm(tmp_path, seeds=5)
+    little; the per-cell table says which cell is which, with its exact p: 5 runs above 5 is one
+    split of C(10, 5) = 252, two-sided 2 / 252, and the correction over the family of 2 keeps it."""
+    rows, found = _cell_effects_of_a_known_harm(tmp_path, seeds=5)
     assert rows["A"][5].strip().startswith("1.00 [1.00, 1.00]")
     assert rows["B"][5].strip().startswith("0.00 [0.00, 0.00]")
-    assert harms == ["C on B (`baseline` -> `c`)"]
+    assert rows["B"][6].strip() == f"{2 / 252:.2g} ({2 / 252:.2g})"
+    assert {c.name(): c.verdict for c in found} == {
+        "C on A (`baseline` -> `c`)": "helps",
+        "C on B (`baseline` -> `c`)": "hurts",
+    }
     text = write_report(tmp_path, seed_table=None).read_text()
-    assert "Where the technique hurts" in text and "C on B" in text
+    assert "Where the technique hurts: C on B (`baseline` -> `c`)." in text
+    assert "Where the technique helps: C on A (`baseline` -> `c`)." in text
+    assert "over the family of 2 of these 2 comparisons" in text
     assert "nominal 95%; with 5 seeds a cell, a percentile" in text
 
 
-def test_a_harm_from_two_seeds_is_shown_but_not_named(tmp_path):
-    """Cell B's harm at 2 seeds a side: the table shows its 0.00 [0.00, 0.00], but a complete
-    separation of 2 runs against 2 comes by chance 1 time in 6, so it is not named as harm."""
-    rows, harms = _cell_effects_of_a_known_harm(tmp_path, seeds=2, cells=("B",))
-    assert rows["B"][4].strip() == "2" and rows["B"][5].strip().startswith("0.00 [0.00, 0.00]")
-    assert harms == []
+def test_a_harm_from_three_seeds_is_shown_but_not_named(tmp_path):
+    """Cell B's harm at 3 seeds a side: the table shows its 0.00 [0.00, 0.00], but the exact
+    test's smallest two-sided p for 3 runs against 3 is 2 / 20 = 0.1, so no correction could
+    name it; it is shown, outside the family."""
+    rows, found = _cell_effects_of_a_known_harm(tmp_path, seeds=3, cells=("B",))
+    assert rows["B"][4].strip() == "3" and rows["B"][5].strip().startswith("0.00 [0.00, 0.00]")
+    assert rows["B"][6].strip() == "0.1 (-)"
+    assert [c.verdict for c in found] == [""]
     text = write_report(tmp_path, seed_table=None).read_text()
-    assert "Where the technique hurts" not in text and "fewer than 3 seeds is not named" in text
+    assert "No cell where the technique hurts survives the correction." in text
+    assert "family of 0 of these 1 comparisons" in text
+
+
+def test_a_harm_the_final_score_does_not_share_is_not_named(tmp_path):
+    """Slower early, no worse at the end: c's runs in B reach the threshold late, so their area
+    is below baseline's in every seed (q < 0.05), but their final score is the same: the rule
+    asks the final score to move the same way, and it does not name the harm."""
+    from chapter_trl.report import cell_effects, final_scores
+
+    _two_cell_design(tmp_path, "late")
+    for seed in range(5):
+        early = [(200 + seed, 1.0), (800, 1.0)]
+        write_run(tmp_path, "B", "baseline", seed, converged_at=200 + seed, eval_curve=early)
+        write_run(tmp_path, "B", "c", seed, converged_at=800, eval_curve=[(200, 0.1), (800, 1.0)])
+    design = load_design(tmp_path)
+    runs, _ = load_runs(tmp_path, design)
+    scores, randoms = normalised_scores(design, runs)
+    _, found = cell_effects(design, runs, scores, final_scores(runs, randoms))
+    assert found[0].q["score"] < 0.05 and found[0].effects[1][0] == 0.5
+    assert found[0].verdict == ""
 
 
 def test_a_cell_whose_warm_up_ends_no_episode_says_why_it_is_not_scored(tmp_path):

@@ -20,6 +20,9 @@ RANDOM_POLICY_FILE = "random_policy.json"  # chapter_trl/report/random_policy.py
 
 
 FINAL_FRACTION = 0.1  # the final score: the mean of the last 10% of a run's evals
+# a run is stably converged when its last STABLE_TAIL_MIN evals, and its last FINAL_FRACTION of
+# evals, are all at the threshold or above (``Run.stable_tail``)
+STABLE_TAIL_MIN = 5
 
 
 @dataclass
@@ -39,8 +42,9 @@ class Run:
 
     def to_convergence(self, unit: str) -> tuple[float, bool]:
         """(steps or episodes to convergence, censored?): at the budget when it never converged.
-        ``stable``: env steps of the first eval from which every later eval of the run is at the
-        threshold or above (the seed paper's first crossing, ``steps``, counts a lucky eval)."""
+        ``stable``: env steps of the first eval of the run's closing stretch at or above the
+        threshold, where that stretch holds at least ``stable_tail()`` evals (the seed paper's
+        first crossing, ``steps``, counts a lucky eval)."""
         s = self.summary
         if unit == "stable":
             step = self.stable_step()
@@ -51,12 +55,23 @@ class Run:
             ), False
         return float(self.budget if unit == "steps" else s["episodes"]), True
 
+    def stable_tail(self) -> int:
+        """K, the evals a closing stretch at the threshold needs to count as stable: at least
+        ``STABLE_TAIL_MIN``, and at least the ``FINAL_FRACTION`` of the run's evals that the final
+        score averages (so a stable run's final score is at the threshold). Why a tail at all:
+        without one, a run whose last eval alone crossed, at the budget's edge, counted as
+        stably converged."""
+        return max(STABLE_TAIL_MIN, math.ceil(FINAL_FRACTION * len(self.eval_scores)))
+
     def stable_step(self) -> float | None:
         """Env steps at the first eval after which the eval score never falls below the
-        threshold again (None when the last eval is below it)."""
+        threshold again, when at least ``stable_tail()`` evals follow from there (that one
+        included); None otherwise (the last eval below it, or too short a tail)."""
         below = np.flatnonzero(self.eval_scores < self.summary["threshold"])
         first = 0 if not len(below) else below[-1] + 1
-        return None if first >= len(self.eval_scores) else float(self.eval_frames[first])
+        if len(self.eval_scores) - first < self.stable_tail():
+            return None
+        return float(self.eval_frames[first])
 
     def final_score(self) -> float:
         """The mean of the last ``FINAL_FRACTION`` of the evals (at least one); NaN without."""

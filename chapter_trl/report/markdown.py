@@ -7,6 +7,7 @@ import math
 import re
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from chapter_trl.plotting import bitflip_figure, pyplot
 from chapter_trl.report.io import (
     FINAL_FRACTION,
     SEED_TABLE,
+    STABLE_TAIL_MIN,
     Design,
     join_studies,
     missing_runs,
@@ -24,6 +26,15 @@ from chapter_trl.report.plots import (
     _plot_profiles,
     plot_curves,
     plot_weight_diagnostics,
+)
+from chapter_trl.report.significance import (
+    ALPHA,
+    POWER,
+    benjamini_hochberg,
+    detectable_shift_in_sd,
+    mann_whitney,
+    pooled_sd,
+    smallest_p,
 )
 from chapter_trl.report.stats import (
     CellStat,
@@ -44,6 +55,11 @@ from chapter_trl.runlog import atomic_write_text
 from chapter_trl.strategies import STRATEGIES, parse_strategy
 
 MARK = "†"  # the cell holds a run that did not converge, counted at its budget
+STABLE_RULE = (
+    f"at least {STABLE_TAIL_MIN} evals and at least the last {FINAL_FRACTION:.0%} of the run's "
+    "evals, the final score's window"
+)
+DETECT_SEEDS = 10  # the resolution table's second smallest-shift column: seeds a side
 
 
 # our cell -> the seed paper's column (its Table 1 reports episodes to convergence)
@@ -152,12 +168,16 @@ EFFECT_HEADER = (
 def resolution_table(design: Design, runs, scores) -> str:
     """Per cell, whether it can tell strategies apart: the eval spacing (median env steps
     between evals), the spread of steps to convergence across its runs (interquartile range)
-    and their ratio (above 1/5 the cell partly measures its eval grid), and Kruskal-Wallis
-    p-values for "the strategies differ" on the normalised score and on steps to convergence."""
+    and their ratio (above 1/5 the cell partly measures its eval grid), Kruskal-Wallis
+    p-values for "the strategies differ" on the normalised score and on steps to convergence,
+    the evals a stable tail needs (``Run.stable_tail``), and the smallest shift of the
+    normalised score a pair of the cell could detect (``detectable_shift``)."""
     lines = [
         "| cell | runs | eval spacing (env steps) | steps to convergence, IQR | spacing / IQR "
-        "| Kruskal-Wallis p, score | Kruskal-Wallis p, steps |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| Kruskal-Wallis p, score | Kruskal-Wallis p, steps | stable tail (evals) "
+        "| score's spread (sd) | smallest detectable shift, at its seeds "
+        f"| smallest detectable shift, {DETECT_SEEDS} seeds a side |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |",
     ]
     for cell, spec in design.cells.items():
         cell_runs = [r for (c, _, _), r in sorted(runs.items()) if c == cell]
@@ -175,11 +195,28 @@ def resolution_table(design: Design, runs, scores) -> str:
         )
         steps_p = _kruskal_p(cell_runs, strategies, lambda r: r.to_convergence("steps")[0])
         flag = " (coarse)" if ratio > 0.2 else ""
+        tails = sorted({r.stable_tail() for r in cell_runs})
+        tail = f"{tails[0]}" if len(tails) == 1 else f"{tails[0]}-{tails[-1]}"
+        sd = pooled_sd([[scores[k] for k in scores if k[:2] == (cell, s)] for s in strategies])
         lines.append(
             f"| {cell} | {len(cell_runs)} | {_fmt(spacing)} | {_fmt(iqr)} | {ratio:.2f}{flag} "
-            f"| {score_p} | {steps_p} |"
+            f"| {score_p} | {steps_p} | {tail} | {_fmt(sd)} "
+            f"| {detectable_shift(sd, spec['seeds'])} | {detectable_shift(sd, DETECT_SEEDS)} |"
         )
     return "\n".join(lines)
+
+
+def detectable_shift(sd: float, seeds: int) -> str:
+    """The smallest shift of the normalised score that a pair of ``seeds`` runs a side detects
+    with ``POWER`` power at an uncorrected ``ALPHA`` (a lower bound on what the corrected rule
+    names), for normal runs of standard deviation ``sd``; "none" where the seeds cannot reach
+    ``ALPHA`` at all."""
+    k = detectable_shift_in_sd(seeds, seeds)
+    if math.isinf(k):
+        return f"none ({seeds} a side: p >= {smallest_p(seeds, seeds):.2f})"
+    if math.isnan(sd):
+        return "n/a"
+    return f"{_fmt(k * sd)} ({k:.2f} sd, {seeds} a side)"
 
 
 def technique_effects(design: Design, runs, scores, finals=None) -> str:
@@ -211,36 +248,127 @@ def technique_effects(design: Design, runs, scores, finals=None) -> str:
     return "\n".join(lines)
 
 
-# Seeds a side before a pair is named as harm: at 2, all of "with" below all of "without" (a
-# bootstrap CI of [0, 0]) comes by chance 1 time in C(4, 2) = 6; at 3, 1 in 20.
-MIN_HARM_SEEDS = 3
+# the metrics each per-cell comparison is tested on, the first the one an effect is named by
+TESTED = ("score", "final score", "steps to stable convergence")
 
 
-def cell_effects(design: Design, runs, scores, finals) -> tuple[str, list[str]]:
-    """Each technique in each cell, so that no aggregate hides a cell where it hurts: the same
-    columns as ``technique_effects`` for one (cell, without, with) pair at a time. Returns the
-    table and the pairs where the technique hurts (the score's P(with > without) CI below 0.5,
-    with ``MIN_HARM_SEEDS`` seeds or more)."""
-    lines = [
-        f"| technique | cell | without -> with | seeds | {EFFECT_HEADER} |",
-        "| --- | --- | --- | ---: | --- | --- | --- | --- |",
-    ]
-    harms = []
+@dataclass
+class Comparison:
+    """One technique in one cell: ``without`` -> ``with_`` over their common ``seeds``, its
+    effect columns (``_effects``), and per metric of ``TESTED`` the exact Mann-Whitney p and,
+    where the comparison is in that metric's family, its Benjamini-Hochberg q."""
+
+    letter: str
+    cell: str
+    without: str
+    with_: str
+    seeds: list[int]
+    effects: list[tuple[float, float, float]]
+    p: dict[str, float]
+    q: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def testable(self) -> bool:
+        """Whether its seeds allow an exact p below ``ALPHA`` (4+ a side): the family."""
+        return smallest_p(len(self.seeds), len(self.seeds)) < ALPHA
+
+    @property
+    def verdict(self) -> str:
+        """ "helps" or "hurts" where the score's q is below ``ALPHA`` and the final score moves
+        the same way (its P(with > without) on the same side of 0.5); "" otherwise."""
+        q = self.q.get("score")
+        if q is None or q >= ALPHA:
+            return ""
+        score, final = self.effects[0][0], self.effects[1][0]
+        if score > 0.5 and final > 0.5:
+            return "helps"
+        if score < 0.5 and final < 0.5:
+            return "hurts"
+        return ""
+
+    def name(self) -> str:
+        return f"{self.letter.upper()} on {self.cell} (`{self.without}` -> `{self.with_}`)"
+
+
+def comparisons(design: Design, runs, scores, finals) -> list[Comparison]:
+    """Every technique in every cell where both of a pair ran (2+ common seeds), tested on each
+    metric of ``TESTED`` and corrected per metric over the family (``Comparison.testable``)."""
+    values = {
+        "score": lambda key: scores[key],
+        "final score": lambda key: finals[key],
+        "steps to stable convergence": lambda key: runs[key].to_convergence("stable")[0],
+    }
+    out = []
     for letter in "cph":
         usable, _ = matched_pairs(design, runs, scores, letter)
         for pair in usable:
             cell, without, with_, seeds = pair
+            p = {
+                metric: mann_whitney(
+                    [value((cell, with_, k)) for k in seeds],
+                    [value((cell, without, k)) for k in seeds],
+                )
+                for metric, value in values.items()
+            }
             effects = _effects([pair], runs, scores, finals)
-            # the score's CI upper bound as the table prints it, so that a named harm is one
-            # the reader sees below 0.50
-            upper = round(effects[0][2], 2)
-            if upper < 0.5 and len(seeds) >= MIN_HARM_SEEDS:
-                harms.append(f"{letter.upper()} on {cell} (`{without}` -> `{with_}`)")
-            lines.append(
-                f"| {letter.upper()} | {cell} | `{without}` -> `{with_}` | {len(seeds)} "
-                f"| {_effect_cells(effects)} |"
-            )
-    return "\n".join(lines), harms
+            out.append(Comparison(letter, cell, without, with_, seeds, effects, p))
+    family = [c for c in out if c.testable]
+    for metric in TESTED:
+        for c, q in zip(family, benjamini_hochberg([c.p[metric] for c in family]), strict=True):
+            c.q[metric] = q
+    return out
+
+
+def _p_text(c: Comparison, metric: str) -> str:
+    """ "p (q)" with two significant digits; q is "-" outside the family."""
+    q = c.q.get(metric)
+    return f"{c.p[metric]:.2g} ({'-' if q is None else f'{q:.2g}'})"
+
+
+def cell_effects(design: Design, runs, scores, finals) -> tuple[str, list[Comparison]]:
+    """Each technique in each cell, so that no aggregate hides a cell where it hurts: the
+    effect columns of ``technique_effects`` for one pair at a time, each tested metric's exact
+    p (and its corrected q), and the verdict. Returns the table and the comparisons."""
+    found = comparisons(design, runs, scores, finals)
+    lines = [
+        "| technique | cell | without -> with | seeds | P(with > without), score | p (q), score "
+        "| P(with > without), final score | p (q), final score "
+        "| steps to convergence, with / without | steps to stable convergence, with / without "
+        "| p (q), stable steps | named |",
+        "| --- | --- | --- | ---: | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for c in found:
+        score, final, steps, stable = (_effect_cells([e]) for e in c.effects)
+        lines.append(
+            f"| {c.letter.upper()} | {c.cell} | `{c.without}` -> `{c.with_}` | {len(c.seeds)} "
+            f"| {score} | {_p_text(c, TESTED[0])} | {final} | {_p_text(c, TESTED[1])} "
+            f"| {steps} | {stable} | {_p_text(c, TESTED[2])} | {c.verdict} |"
+        )
+    return "\n".join(lines), found
+
+
+def named_effects(found: list[Comparison]) -> list[str]:
+    """The per-cell section's closing sentences: the test, the family, the rule, and what it
+    names (or that it names nothing)."""
+    family = [c for c in found if c.testable]
+    lines = [
+        "Each p is the exact two-sided Mann-Whitney test of the pair's runs (the permutation "
+        "distribution of the rank sum, midranks for ties; a run that never converged stably "
+        "counts at its budget); q is its Benjamini-Hochberg correction over the family of "
+        f"{len(family)} of these {len(found)} comparisons whose seeds allow an exact p below "
+        f"{ALPHA:g} (4+ a side: at 3 the smallest two-sided p is {smallest_p(3, 3):.2f}, so "
+        "those are shown, never named), one family per metric. An effect is named where its "
+        f"score's q is below {ALPHA:g} and its final score moves the same way (its P(with > "
+        "without) on the same side of 0.5).",
+    ]
+    for verdict in ("helps", "hurts"):
+        named = [c.name() for c in found if c.verdict == verdict]
+        lines.append(
+            f"Where the technique {verdict}: " + "; ".join(named) + "."
+            if named
+            else f"No cell where the technique {verdict} survives the correction."
+        )
+    return lines
 
 
 def aggregate(design: Design, runs, scores, fig_dir: Path, group: str = "") -> str:
@@ -486,8 +614,10 @@ def convergence_section(design: Design, runs, seeds) -> list[str]:
         "",
         f"### {UNITS['stable'].capitalize()}",
         "",
-        "To the first eval from which every later eval of the run reaches the threshold (no "
-        "confirmation run); a run whose last eval is below it counts at its budget.",
+        "To the first eval from which every later eval of the run reaches the threshold, when "
+        f"that tail holds {STABLE_RULE} (no confirmation run; the tail each cell needs is in "
+        "the resolution table); a run with a shorter tail, or whose last eval is below the "
+        "threshold, counts at its budget.",
         "",
         convergence_table(design, runs, "stable"),
         "",
@@ -549,7 +679,7 @@ def _random_score_text(cell: str, random: float | None, runs, measured: dict | N
 def technique_section(design: Design, runs, scores, finals) -> list[str]:
     """Each technique's effect over matched cells (of each group, ``study_groups``, of the
     compared cells), then in each cell, naming where it hurts."""
-    per_cell, harms = cell_effects(design, runs, scores, finals)
+    per_cell, found = cell_effects(design, runs, scores, finals)
     overall = []
     for title, group in study_groups(compared_cells(design)):
         if title:
@@ -559,10 +689,11 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
         "## Per technique",
         "",
         "Score: the normalised area under the eval curve; final score: the mean of the last "
-        f"{FINAL_FRACTION:.0%} of the evals on the same scale. Steps to stable convergence: to the "
-        "first eval from which every later eval of the run is at the threshold or above (the "
-        "first crossing counts an eval that may fall back). A run that did not converge counts at "
-        "its budget. Intervals: rliable's stratified bootstrap at a nominal 95%; with "
+        f"{FINAL_FRACTION:.0%} of the evals on the same scale. Steps to stable convergence: to "
+        "the first eval of the run's closing stretch at the threshold or above, where that "
+        f"stretch holds {STABLE_RULE} (the first crossing counts an eval that may fall back). A "
+        "run that did not converge counts at its budget. Intervals: rliable's stratified "
+        "bootstrap at a nominal 95%; with "
         f"{_seed_counts(compared_cells(design))} a cell, a percentile bootstrap covers less than "
         "its nominal level. Where matched cells have "
         "different seed counts (seeds each: a range), each counts all of its seeds (the same "
@@ -576,16 +707,7 @@ def technique_section(design: Design, runs, scores, finals) -> list[str]:
         "",
         per_cell,
         "",
-        (
-            "Where the technique hurts (the score's P(with > without) CI lies below 0.5): "
-            + "; ".join(harms)
-            + "."
-        )
-        if harms
-        else f"No cell where a technique's score CI lies below 0.5 at {MIN_HARM_SEEDS}+ seeds.",
-        f"A pair with fewer than {MIN_HARM_SEEDS} seeds is not named: at {MIN_HARM_SEEDS - 1} "
-        "seeds, every run with the technique below every run without it comes by chance 1 time "
-        f"in {math.comb(2 * (MIN_HARM_SEEDS - 1), MIN_HARM_SEEDS - 1)}.",
+        *named_effects(found),
         "",
     ]
 
@@ -727,7 +849,14 @@ def write_report(
         "Eval spacing against the spread of steps to convergence over the cell's runs: where the "
         "spacing is above a fifth of the spread (coarse), steps to convergence partly measure "
         "the eval grid. Kruskal-Wallis tests whether the cell's strategies differ at all (small p: "
-        "they do), on the normalised score and on steps to convergence.",
+        "they do), on the normalised score and on steps to convergence. Stable tail: the evals a "
+        f"run's closing stretch needs to count as stable ({STABLE_RULE}). Smallest detectable "
+        "shift: the difference of the normalised score between two strategies of the cell that "
+        f"the exact Mann-Whitney test at {ALPHA:g} (before the correction, so a lower bound) "
+        f"detects with {POWER:.0%} power, for runs spread as the cell's are (normal runs with the "
+        "cell's within-strategy standard deviation, by simulation; `chapter_trl/report/"
+        "significance.py`): a cell that names no effect saw none larger than that, and the "
+        f"last column says what {DETECT_SEEDS} seeds a side would see.",
         "",
         resolution_table(design, runs, scores),
         "",
