@@ -29,7 +29,7 @@ from gymnasium.utils import EzPickle
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 
-from chapter_trl.config import require
+from chapter_trl.errors import require
 
 # what a batch carries for acting and logging but learning never reads (each stored key costs
 # every sample a gather)

@@ -3,18 +3,13 @@
 from __future__ import annotations
 
 import re
-from enum import StrEnum
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from chapter_trl.envs.tasks import get_task
+from chapter_trl.envs.tasks import check_action_kind, get_task
+from chapter_trl.errors import ConfigError, require  # noqa: F401 (ConfigError: the API)
 from chapter_trl.schema import CONFIG_DIR, register
-
-
-class ConfigError(ValueError):
-    """A config value that cannot work; the message names the key, the value and what is allowed."""
-
 
 TUNED_DIR = CONFIG_DIR.parent / "tuned"  # chapter_trl/tuned/<recipe>/<task>.yaml
 
@@ -145,13 +140,6 @@ def override_value(value) -> str:
     return "null" if value is None else str(value)
 
 
-def require(ok: bool, key: str, value, allowed: str) -> None:
-    """Raise ConfigError naming ``key``, its ``value`` and what is ``allowed`` unless ``ok``."""
-    if not ok:
-        shown = str(value) if isinstance(value, StrEnum) else value  # a choice, as written
-        raise ConfigError(f"{key}={shown!r} is not allowed; {key} must be {allowed}")
-
-
 def validate(cfg: DictConfig, action_kind: str | None = None, make_agent=None) -> None:
     """Raise ConfigError for the first bad value. Types were checked when the config was composed
     (``chapter_trl/schema.py``). The keys every recipe has are checked here; an algorithm checks
@@ -175,17 +163,6 @@ def algorithm_checks(make_agent):
 
     module = sys.modules.get(getattr(make_agent, "__module__", None) or "")
     return getattr(module, "check_config", lambda cfg: None)
-
-
-def check_action_kind(cfg: DictConfig, kind: str) -> None:
-    """The task's actions are of the ``kind`` (``discrete``, ``continuous``) the algorithm takes."""
-    task = get_task(cfg.task)
-    require(
-        task.action == kind,
-        "task",
-        cfg.task,
-        f"a task with {kind} actions for this recipe (it has {task.action} actions)",
-    )
 
 
 def _check_run(cfg: DictConfig) -> None:

@@ -20,6 +20,7 @@ import torch
 from omegaconf import DictConfig
 from tqdm import tqdm
 
+from chapter_trl.algos import openblas
 from chapter_trl.algos.base import Agent
 from chapter_trl.checkpoint import read_checkpoint, remove_checkpoints, write_checkpoint
 from chapter_trl.collector import NOT_STORED, EnvCollector
@@ -27,7 +28,7 @@ from chapter_trl.config import build_component, to_yaml, validate
 from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.envs.tasks import get_task
 from chapter_trl.evaluation import Convergence, EvalSchedule, Evaluator
-from chapter_trl.machine import cpu_info, set_threads
+from chapter_trl.machine import cpu_info
 from chapter_trl.replay import (
     batch_metrics,
     buffer_state_dict,
@@ -173,7 +174,9 @@ def setup(cfg: DictConfig, make_agent, action_kind: str | None = None) -> Run:
     rb = build_replay_buffer(cfg, task)
     run_dir, resuming = resolve_run_dir(cfg)
     saved, saved_dir = read_checkpoint(run_dir) if resuming else (None, None)
-    set_threads(cfg.num_threads)
+    torch.set_num_threads(cfg.num_threads)
+    if openblas.available():  # numpy's OpenBLAS, which the lean losses may multiply in
+        openblas.set_threads(cfg.num_threads)  # (it starts one thread per core)
     torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)

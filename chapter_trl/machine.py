@@ -60,15 +60,3 @@ def torch_blas() -> str:
 def cpu_vendor() -> str:
     """/proc/cpuinfo's ``vendor_id`` ("AuthenticAMD", "GenuineIntel"), or "" where there is none."""
     return _first_cpu().get("vendor_id", "")
-
-
-def set_threads(n: int) -> None:
-    """``n`` threads for torch and for numpy's OpenBLAS (which the lean losses may multiply in,
-    ``loss.matmul_precision``; it starts one thread per core)."""
-    import torch
-
-    from chapter_trl.algos import openblas
-
-    torch.set_num_threads(n)
-    if openblas.available():
-        openblas.set_threads(n)

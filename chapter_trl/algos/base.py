@@ -11,7 +11,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.modules import MLP
 from torchrl.objectives import LossModule
 
-from chapter_trl.config import require
+from chapter_trl.errors import require
 
 
 class LossFunction(StrEnum):

@@ -37,7 +37,8 @@ from chapter_trl.algos.lean import (
     run_layers,
     tanh_action,
 )
-from chapter_trl.config import check_action_kind, require
+from chapter_trl.envs.tasks import check_action_kind
+from chapter_trl.errors import require
 
 
 class Algo(StrEnum):

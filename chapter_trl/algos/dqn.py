@@ -26,7 +26,8 @@ from chapter_trl.algos.lean import (
     run_layers,
 )
 from chapter_trl.algos.torchrl_internals import qvalue_actor_network
-from chapter_trl.config import check_action_kind, require
+from chapter_trl.envs.tasks import check_action_kind
+from chapter_trl.errors import require
 
 
 def make_model(cfg, env: EnvBase) -> QValueActor:

@@ -25,6 +25,7 @@ from chapter_trl.envs.goals import (
     make_mountaincar_goal,
     make_pendulum_goal,
 )
+from chapter_trl.errors import require
 
 
 @dataclass(frozen=True)
@@ -152,4 +153,16 @@ def get_task(name: str) -> Task:
         )
     raise ValueError(
         f"task={name!r} is not a known task; allowed: {', '.join(sorted(TASKS))}, BitFlip-<n>"
+    )
+
+
+def check_action_kind(cfg, kind: str) -> None:
+    """``cfg.task``'s actions are of the ``kind`` (``discrete``, ``continuous``) an algorithm
+    takes; a ConfigError naming the task otherwise."""
+    task = get_task(cfg.task)
+    require(
+        task.action == kind,
+        "task",
+        cfg.task,
+        f"a task with {kind} actions for this recipe (it has {task.action} actions)",
     )

@@ -17,8 +17,8 @@ from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers import Sampler
 from torchrl.envs.transforms import Transform
 
-from chapter_trl.config import ConfigError, require
 from chapter_trl.envs.tasks import GOAL_TASK_EXAMPLES
+from chapter_trl.errors import ConfigError, require
 from chapter_trl.replay.buffer import ReplayBuffer
 from chapter_trl.replay.samplers import (
     AnnealedPrioritizedSampler,
