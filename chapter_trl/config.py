@@ -9,6 +9,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.envs.tasks import check_action_kind, get_task
 from chapter_trl.errors import ConfigError, require  # noqa: F401 (ConfigError: the API)
+from chapter_trl.identity import flatten
 from chapter_trl.schema import CONFIG_DIR, register
 
 TUNED_DIR = CONFIG_DIR.parent / "tuned"  # chapter_trl/tuned/<recipe>/<task>.yaml
@@ -97,39 +98,6 @@ def tuned_overrides(name: str, cfg: DictConfig) -> list[str]:
     flat = flatten(values)
     values = [f"{key}={override_value(value)}" for key, value in flat.items()]
     return [*values, f"tuned={path.stem}"]
-
-
-# keys added after runs were made, at the value that behaves as before the key existed; with null
-# and [] they count as unset, so a run made before the key keeps its study name and can resume
-NEUTRAL_DEFAULTS = {"replay.prioritization": "proportional", "replay.weight_norm": "buffer"}
-# keys added later that change only strategies with this letter: unset for the others, so a
-# run without PER keeps its name whatever PER's weights are normalised by
-ONLY_WITH_LETTER = {"replay.weight_norm": "p"}
-
-
-def is_unset(key: str, value, config: dict | None = None) -> bool:
-    """Whether ``key=value`` says nothing a config without the key would not: null, [], the
-    ``NEUTRAL_DEFAULTS`` value of a key added later, or (given the flat ``config``) a key of
-    ``ONLY_WITH_LETTER`` under a strategy without its letter."""
-    if value is None or value == [] or NEUTRAL_DEFAULTS.get(key, object()) == value:
-        return True
-    letter = ONLY_WITH_LETTER.get(key)
-    if letter is None or config is None:
-        return False
-    from chapter_trl.strategies import parse_strategy
-
-    return letter not in parse_strategy(config.get("replay.strategy", "baseline"))
-
-
-def flatten(tree: dict, prefix: str = "") -> dict:
-    """{"a": {"b": 1}} -> {"a.b": 1}: config keys as they are written on the command line."""
-    out = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out |= flatten(value, f"{prefix}{key}.")
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def override_value(value) -> str:

@@ -9,12 +9,11 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.checkpoint import has_checkpoint
-from chapter_trl.config import ConfigError, flatten, is_unset
+from chapter_trl.errors import ConfigError
+from chapter_trl.identity import RESUME_FREE_KEYS, flatten, is_unset
 
-# keys that may differ between a run and its resumption
 # the run's keys whose yaml default (null) cannot say their type (chapter_trl/schema.py)
 CONFIG_TYPES = {"run_dir": str | None, "resume": str | None}
-RESUME_FREE_KEYS = ("resume", "run_dir", "logger.progress")
 
 
 def resolve_run_dir(cfg: DictConfig) -> tuple[Path, bool]:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import hashlib
 import json
 import multiprocessing
 import os
@@ -31,14 +30,13 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from chapter_trl.checkpoint import POINTER, remove_checkpoints
-from chapter_trl.config import ConfigError, flatten, is_unset, load_config, override_value
+from chapter_trl.config import ConfigError, load_config, override_value
+from chapter_trl.identity import flatten, is_finished, run_name
 from chapter_trl.runlog import atomic_write_text, replot
 from chapter_trl.strategies import STRATEGIES, parse_strategy
 
 # recipe name -> the module with its make_agent
 RECIPES = {"dqn": "chapter_trl.algos.dqn", "ddpg": "chapter_trl.algos.ddpg"}
-# keys that name where and how a run is written, not what it learns: left out of the hash
-HASH_FREE = ("run_dir", "resume", "logger.", "checkpoint.")
 
 
 @dataclass(frozen=True)
@@ -89,19 +87,6 @@ def cells(study: DictConfig) -> dict[str, Cell]:
     return out
 
 
-def config_hash(cfg: DictConfig) -> str:
-    """12 hex digits of the resolved config, without the keys in ``HASH_FREE`` and without unset
-    values (null, []): a key added later with such a default leaves every earlier run's name, and
-    so its place in a study, as it was. A key added with any other default renames every run,
-    unless ``config.NEUTRAL_DEFAULTS`` lists it with that default. Numbers are hashed as floats."""
-    flat = flatten(OmegaConf.to_container(cfg, resolve=True, enum_to_str=True))
-    kept = {
-        k: v for k, v in flat.items() if not is_unset(k, v, flat) and not k.startswith(HASH_FREE)
-    }
-    text = json.dumps({k: _canonical(v) for k, v in kept.items()}, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:12]
-
-
 def sweep_value(what: str, study: DictConfig) -> str:
     """The sweeper's ``seed``, ``cell`` or ``strategy`` list, from the study's cells (so a study
     file lists its cells once): every cell, the strategies any cell runs (in ``STRATEGIES``'
@@ -133,9 +118,7 @@ def run_config(study: DictConfig, cell: Cell, strategy: str, seed: int) -> DictC
     else:  # the seed is set on a copy of the seedless config, composed once a process
         cfg = copy.deepcopy(_seedless_config(cell.recipe, overrides))
         cfg.seed = seed
-    cfg.run_dir = str(
-        Path(study.dir) / "runs" / f"{cell.name}-{strategy}-s{seed}-{config_hash(cfg)}"
-    )
+    cfg.run_dir = str(Path(study.dir) / "runs" / run_name(cell.name, strategy, seed, cfg))
     cfg.resume = "auto"
     cfg.logger.wandb.group = f"{study.name}/{cell.name}/{strategy}"
     cfg.logger.wandb.tags = [str(study.name), cell.task, strategy]
@@ -151,12 +134,6 @@ def _seedless_config(recipe: str, overrides: tuple[str, ...]) -> DictConfig:
     ``seed=`` override gives (``tests/test_study.py`` compares the two). A cell that overrides
     ``seed`` itself is composed per job (its override wins over the sweep's, as before)."""
     return load_config(recipe, list(overrides))
-
-
-def finished(run_dir: Path) -> bool:
-    """A run that wrote its summary at the end of its budget (not one stopped by a signal)."""
-    path = Path(run_dir) / "summary.json"
-    return path.exists() and not json.loads(path.read_text()).get("stopped_early")
 
 
 def run_job(
@@ -181,7 +158,7 @@ def run_job(
     with run_lock(run_dir) as mine:
         if not mine:
             return f"{job}: running in another process, skipped ({run_dir})"
-        if finished(run_dir):
+        if is_finished(run_dir):
             if not cfg.checkpoint.keep_final:  # a kill between summary and clean-up left it
                 remove_checkpoints(run_dir)
             if not (run_dir / "learning_curve.png").exists():  # not committed, or never drawn
@@ -299,18 +276,6 @@ def write_design(study: DictConfig) -> None:
     path = folder / "study.yaml"
     if not path.exists() or path.read_text() != text:
         atomic_write_text(path, text)
-
-
-def _canonical(value):
-    """Numbers as floats, so a name does not hang on how a number was written (a yaml ``10`` is
-    ``10.0`` once the schema types the key as float)."""
-    if isinstance(value, bool):
-        return value
-    if isinstance(value, int | float):
-        return float(value)
-    if isinstance(value, list):
-        return [_canonical(v) for v in value]
-    return value
 
 
 def _container(node) -> dict:

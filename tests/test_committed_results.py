@@ -2,13 +2,14 @@
 run folder of a study holds a summary of a finished run (a stopped or half-written one, swept in
 by a broad ``git add``, would be read by the report as a result)."""
 
-import json
 import re
 import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
+
+from chapter_trl.identity import is_finished
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,11 +43,8 @@ def test_every_committed_run_folder_is_a_finished_run():
     assert folders, "no committed run folders found"
     unfinished = []
     for folder in sorted(folders):
-        summary = ROOT / folder / "summary.json"
-        if not summary.exists():
-            unfinished.append(f"{folder}: no summary.json")
-        elif json.loads(summary.read_text()).get("stopped_early"):
-            unfinished.append(f"{folder}: stopped early")
+        if not is_finished(ROOT / folder):
+            unfinished.append(f"{folder}: no summary.json, or stopped early")
     assert not unfinished, unfinished
 
 

@@ -5,7 +5,7 @@ from dataclasses import fields, is_dataclass
 import pytest
 
 from chapter_trl import schema
-from chapter_trl.config import flatten
+from chapter_trl.identity import flatten
 
 
 def _types(cls, prefix=""):

@@ -20,7 +20,8 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from chapter_trl.config import CONFIG_DIR, ConfigError, load_config, validate
-from chapter_trl.study import RECIPES, cells, config_hash, run_config, run_job
+from chapter_trl.identity import config_hash, parse_run_name
+from chapter_trl.study import RECIPES, cells, run_config, run_job
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = sorted(p.stem for p in (CONFIG_DIR / "study").glob("*.yaml"))
@@ -266,14 +267,14 @@ def test_other_launchers_run_the_jobs(tmp_path, launcher, plugin):
 def committed_runs():
     """(study, run folder): for every (cell, strategy) committed under benchmarks/results/<study>/,
     its lowest seed's folder (the seed is one key of the hash like any other)."""
-    from chapter_trl.report import load_design, parse_folder_name
+    from chapter_trl.report import load_design
 
     for design_file in sorted(ROOT.glob("benchmarks/results/*/study.yaml")):
         root = design_file.parent
         design = load_design(root)
         first = {}
         for folder in sorted(p for p in (root / "runs").glob("*") if p.is_dir()):
-            cell, strategy, seed = parse_folder_name(folder.name, design)
+            cell, strategy, seed = parse_run_name(folder.name, design.cells)
             if (cell, strategy) not in first or seed < first[(cell, strategy)][0]:
                 first[(cell, strategy)] = (seed, folder)
         for _, folder in sorted(first.values(), key=lambda item: item[1].name):
@@ -285,10 +286,10 @@ def test_committed_study_runs_keep_their_names(name, folder):
     """A config change that renamed these runs would make the study's command redo them: the
     shipped config must still hash each committed run to its folder (or NEUTRAL_DEFAULTS must
     list the new key)."""
-    from chapter_trl.report import load_design, parse_folder_name
+    from chapter_trl.report import load_design
 
     cfg = study_config(name, [f"study.dir={folder.parents[1]}"])
-    cell, strategy, seed = parse_folder_name(folder.name, load_design(folder.parents[1]))
+    cell, strategy, seed = parse_run_name(folder.name, load_design(folder.parents[1]).cells)
     run = run_config(cfg.study, cells(cfg.study)[cell], strategy, seed)
     assert Path(run.run_dir).name == folder.name
 

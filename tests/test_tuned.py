@@ -4,7 +4,8 @@
 import pytest
 from omegaconf import OmegaConf
 
-from chapter_trl.config import TUNED_DIR, ConfigError, flatten, load_config
+from chapter_trl.config import TUNED_DIR, ConfigError, load_config
+from chapter_trl.identity import flatten
 
 
 def tuned_values(recipe, task):

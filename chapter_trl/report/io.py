@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from chapter_trl.identity import is_finished, parse_run_name
 from chapter_trl.runlog import read_scalar_rows
 from chapter_trl.strategies import STRATEGIES, parse_strategy
 
@@ -140,17 +141,6 @@ def read_random_policy(study_dir: Path) -> dict[str, dict]:
     return json.loads(path.read_text()) if path.exists() else {}
 
 
-def parse_folder_name(name: str, design: Design) -> tuple[str, str, int] | None:
-    """``<cell>-<strategy>-s<seed>-<hash>`` -> (cell, strategy, seed); None if not one of ours."""
-    for cell in sorted(design.cells, key=len, reverse=True):
-        if not name.startswith(cell + "-"):
-            continue
-        parts = name[len(cell) + 1 :].split("-")
-        if len(parts) == 3 and parts[1][:1] == "s" and parts[1][1:].isdigit():
-            return cell, parts[0], int(parts[1][1:])
-    return None
-
-
 def load_run(folder: Path, cell: str, strategy: str, seed: int) -> Run:
     summary = json.loads((folder / "summary.json").read_text())
     cfg = OmegaConf.load(folder / "config.yaml")
@@ -184,12 +174,11 @@ def load_runs(study_dir: Path, design: Design) -> tuple[dict[tuple[str, str, int
     runs: dict[tuple[str, str, int], Run] = {}
     notes = []
     for folder in sorted(p for p in (study_dir / "runs").glob("*") if p.is_dir()):  # no locks
-        key = parse_folder_name(folder.name, design)
+        key = parse_run_name(folder.name, design.cells)
         if key is None:
             notes.append(f"`{folder.name}`: not a run of this study's cells, ignored")
             continue
-        summary = folder / "summary.json"
-        if not summary.exists() or json.loads(summary.read_text()).get("stopped_early"):
+        if not is_finished(folder):
             notes.append(f"`{folder.name}`: not finished (in progress or interrupted)")
             continue
         if key in runs:  # the same job under another config hash: keep the newest
