@@ -12,7 +12,6 @@ from omegaconf import OmegaConf
 
 from chapter_trl.report import (
     MARK,
-    _thousands,
     cell_stats,
     load_design,
     load_runs,
@@ -20,6 +19,7 @@ from chapter_trl.report import (
     normalised_auc,
     normalised_scores,
     technique_effects,
+    thousands,
     write_report,
 )
 from tests.helpers.study_folders import BUDGET, WARMUP, write_run
@@ -176,7 +176,7 @@ def test_report_file_lists_missing_and_shows_the_seed_paper(study):
 
 def test_step_ticks_read_in_thousands():
     # a 3-inch panel of a 100k budget: "80000" and "100000" ran together
-    assert [_thousands(x) for x in (0, 2500, 20000, 100000, 1_500_000)] == [
+    assert [thousands(x) for x in (0, 2500, 20000, 100000, 1_500_000)] == [
         "0",
         "2.5k",
         "20k",
@@ -642,7 +642,7 @@ def test_an_aggregate_no_cell_can_fill_says_so_and_one_short_of_seeds_waits(tmp_
     """The IQM over the 4 strategies without H: a design whose cells run only baseline and c
     (a capacity sweep's) can never fill it and says so; a cell that runs all 4 with one seed
     each waits for more runs."""
-    from chapter_trl.report.markdown import aggregate
+    from chapter_trl.report.sections.aggregate import aggregate
 
     four = ["baseline", "c", "p", "cp"]
     for name, strategies in (("pairs", ["baseline", "c"]), ("four", four)):

@@ -1,8 +1,8 @@
 """``python -m chapter_trl.report <study folder>``: ``report.md`` and its figures, from run folders.
 
 ``--with <another study folder>`` (repeatable) puts further studies' cells in the same report
-(``io.join_studies``; ``markdown.compared_cells`` and ``study_groups`` say which cells each part
-covers).
+(``io.join_studies``; ``sections.aggregate.compared_cells`` and ``study_groups`` say which cells
+each part covers).
 
 Everything in the report is read from what the study wrote: ``study.yaml`` (the cells it expects)
 and each run folder's ``config.yaml``, ``summary.json`` and logged scalars. Nothing is re-run, so
@@ -35,13 +35,55 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from chapter_trl.report.io import *  # noqa: F403
-from chapter_trl.report.io import SEED_TABLE
-from chapter_trl.report.markdown import *  # noqa: F403
-from chapter_trl.report.markdown import write_report
-from chapter_trl.report.plots import *  # noqa: F403
-from chapter_trl.report.plots import _thousands  # noqa: F401 (tested)
-from chapter_trl.report.stats import *  # noqa: F403
+from chapter_trl.report.format import MARK
+from chapter_trl.report.io import SEED_TABLE, Design, Run, join_studies, load_design, load_runs
+from chapter_trl.report.plots import thousands
+from chapter_trl.report.sections.bitflip import bitflip_section
+from chapter_trl.report.sections.effects import (
+    Comparison,
+    cell_effects,
+    comparisons,
+    technique_effects,
+)
+from chapter_trl.report.sections.resolution import resolution_table
+from chapter_trl.report.stats import (
+    cell_stats,
+    final_scores,
+    median_interval,
+    normalised_auc,
+    normalised_scores,
+    ragged_improvement,
+    ragged_interval,
+    ragged_log_ratio,
+)
+from chapter_trl.report.write import write_report
+
+__all__ = [
+    "MARK",
+    "SEED_TABLE",
+    "Comparison",
+    "Design",
+    "Run",
+    "bitflip_section",
+    "cell_effects",
+    "cell_stats",
+    "comparisons",
+    "final_scores",
+    "join_studies",
+    "load_design",
+    "load_runs",
+    "main",
+    "median_interval",
+    "normalised_auc",
+    "normalised_scores",
+    "ragged_improvement",
+    "ragged_interval",
+    "ragged_log_ratio",
+    "resolution_table",
+    "technique_effects",
+    "thousands",
+    "write_report",
+]
 
 
 def main(argv=None) -> None:

@@ -11,11 +11,11 @@ import numpy as np
 
 from chapter_trl.plotting import pyplot
 from chapter_trl.report.io import Design, read_scalar
-from chapter_trl.report.stats import BOOTSTRAP_REPS, _curve, rliable_draws
+from chapter_trl.report.stats import BOOTSTRAP_REPS, last_eval_curve, rliable_draws
 from chapter_trl.strategies import parse_strategy
 
 
-def _thousands(x: float, _pos=None) -> str:
+def thousands(x: float, _pos=None) -> str:
     """Tick label for env steps: 20000 -> "20k", 1500000 -> "1.5M"."""
     if abs(x) >= 1e6:
         return f"{x / 1e6:g}M"
@@ -51,7 +51,7 @@ def plot_curves(design: Design, runs, fig_dir: Path) -> list[tuple[str, Path]]:
             ax.set_title(f"{strategy} ({len(rs)} seeds)", fontsize=9)
             if not rs:
                 continue
-            curves = np.array([_curve(r, grid) for r in rs])
+            curves = np.array([last_eval_curve(r, grid) for r in rs])
             with warnings.catch_warnings():  # grid points before any seed's first eval: NaN
                 warnings.simplefilter("ignore", RuntimeWarning)
                 mean, std = np.nanmean(curves, axis=0), np.nanstd(curves, axis=0)
@@ -66,7 +66,7 @@ def plot_curves(design: Design, runs, fig_dir: Path) -> list[tuple[str, Path]]:
         for ax in axes.flat[n:]:
             ax.axis("off")
         for ax in axes.flat:  # 100000 next to 80000 runs together in a 3-inch panel
-            ax.xaxis.set_major_formatter(_thousands)
+            ax.xaxis.set_major_formatter(thousands)
         for ax in axes[-1]:
             ax.set_xlabel("env steps", fontsize=8)
         for ax in axes[:, 0]:
@@ -112,7 +112,7 @@ def plot_weight_diagnostics(design: Design, runs, fig_dir: Path) -> list[tuple[s
             ax.set_yscale("log")
             ax.set_title(title, fontsize=9)
             ax.set_xlabel("env steps", fontsize=8)
-            ax.xaxis.set_major_formatter(_thousands)
+            ax.xaxis.set_major_formatter(thousands)
         axes[0].set_ylabel("PER importance weight", fontsize=8)
         axes[0].legend(fontsize=7, loc="best")
         title = f"{cell}: importance weights, median over seeds"
@@ -129,7 +129,7 @@ def _save(fig, title: str, path: Path) -> Path:
     return path
 
 
-def _plot_profiles(score_dict, path: Path, title: str) -> Path:
+def plot_profiles(score_dict, path: Path, title: str) -> Path:
     plt = pyplot()
     from rliable import library as rly
 

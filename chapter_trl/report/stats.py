@@ -100,7 +100,7 @@ def random_score(cell_runs: list[Run], measured: dict | None = None) -> float | 
 def normalised_auc(run: Run, random: float, points: int = 201) -> float:
     """Mean over the budget of the last eval so far, 0 = ``random``, 1 = the threshold."""
     threshold = run.summary["threshold"]
-    curve = _curve(run, np.linspace(0, run.budget, points))
+    curve = last_eval_curve(run, np.linspace(0, run.budget, points))
     curve = np.where(np.isnan(curve), random, curve)
     return float(np.mean((curve - random) / (threshold - random)))
 
@@ -131,7 +131,7 @@ def final_scores(runs, randoms: dict[str, float | None]) -> dict:
     return out
 
 
-def _curve(run: Run, grid: np.ndarray) -> np.ndarray:
+def last_eval_curve(run: Run, grid: np.ndarray) -> np.ndarray:
     """The last eval so far at each grid point (NaN before the first eval)."""
     idx = np.searchsorted(run.eval_frames, grid, side="right") - 1
     out = np.full(len(grid), np.nan)
@@ -140,7 +140,7 @@ def _curve(run: Run, grid: np.ndarray) -> np.ndarray:
     return out
 
 
-def _common_seeds(keys: list[tuple[str, str]], runs) -> list[int]:
+def common_seeds(keys: list[tuple[str, str]], runs) -> list[int]:
     sets = [{seed for (c, s, seed) in runs if (c, s) == key} for key in keys]
     return sorted(set.intersection(*sets)) if sets else []
 
@@ -155,7 +155,7 @@ def matched_pairs(design: Design, runs, scores, letter: str):
             if letter in letters or _strategy_name(letters | {letter}) not in spec["strategies"]:
                 continue
             with_ = _strategy_name(letters | {letter})
-            seeds = _common_seeds([(cell, without), (cell, with_)], runs)
+            seeds = common_seeds([(cell, without), (cell, with_)], runs)
             if len(seeds) >= 2 and all(
                 (cell, s, seed) in scores for s in (without, with_) for seed in seeds
             ):
@@ -165,7 +165,7 @@ def matched_pairs(design: Design, runs, scores, letter: str):
     return usable, skipped
 
 
-def _kruskal_p(cell_runs, strategies, value) -> str:
+def kruskal_p(cell_runs, strategies, value) -> str:
     """Kruskal-Wallis p-value over the strategies with 2+ runs; n/a when fewer than 2 such, or
     every value is the same."""
     from scipy.stats import kruskal
@@ -194,7 +194,7 @@ def rliable_draws(seed: int = 0):
         np.random.set_state(state)
 
 
-def _interval(scores, func) -> tuple[float, float, float]:
+def bootstrap_interval(scores, func) -> tuple[float, float, float]:
     """(point, lower, upper) of ``func`` with rliable's stratified bootstrap (95%, seeded).
     ``scores``: a runs x tasks matrix, or a tuple of them (resampled independently)."""
     from rliable import library as rly
