@@ -8,7 +8,7 @@ from torchrl.envs.transforms import RenameTransform
 
 from chapter_trl.replay import make_replay_buffer
 from chapter_trl.replay.buffer import ReplayBuffer
-from tests.test_storage import _data, _equal
+from tests.helpers.replay_data import assert_equal_tds, tensor_data
 
 
 def _short_path_calls(monkeypatch) -> list:
@@ -26,7 +26,7 @@ def _pair(strategy: str, **kwargs):
         rb = make_replay_buffer(
             strategy, 50, 16, generator=torch.Generator().manual_seed(3), **kwargs
         )
-        rb.extend(_data(30))
+        rb.extend(tensor_data(30))
         out.append(rb)
     return out
 
@@ -42,7 +42,7 @@ def test_the_short_path_samples_what_torchrls_sample_does(strategy, prioritizati
     for step in range(5):
         a = ours.sample()
         b = TensorDictReplayBuffer.sample(theirs)  # TorchRL's whole path
-        _equal(a, b)
+        assert_equal_tds(a, b)
         assert a.is_locked == b.is_locked
         if "p" in strategy:  # priorities move alike, so later draws must still agree
             td = torch.rand(16, generator=torch.Generator().manual_seed(step)) + 0.1

@@ -6,69 +6,9 @@ so a relabelled goal names the episode and the step it was taken from.
 
 import pytest
 import torch
-from tensordict import TensorDict
 
 from chapter_trl.replay import make_replay_buffer
-
-
-class ReachGoal:
-    """reward 0 and termination when the achieved goal equals the goal, else reward -1."""
-
-    def compute_reward(self, achieved_goal, desired_goal, td):
-        return (achieved_goal == desired_goal).all(-1, keepdim=True).float() - 1.0
-
-    def compute_terminated(self, achieved_goal, desired_goal, td):
-        return (achieved_goal == desired_goal).all(-1, keepdim=True)
-
-
-def episode_stream(n_envs, lengths, seed=0):
-    """Time-major transitions of ``n_envs`` envs, each running episodes of the given lengths."""
-    g = torch.Generator().manual_seed(seed)
-    per_env = []
-    next_id = [0]
-    for e in range(n_envs):
-        rows = []
-        for length in lengths[e]:
-            ep = next_id[0]
-            next_id[0] += 1
-            for t in range(length):
-                rows.append((ep, t, length))
-        per_env.append(rows)
-    T = min(len(r) for r in per_env)
-    out = []
-    for t in range(T):
-        for e in range(n_envs):
-            ep, step, length = per_env[e][t]
-            out.append((ep, step, length, e))
-    ep, step, length, env = (torch.tensor(c) for c in zip(*out))
-    n = len(out)
-    goal = torch.randint(1000, 2000, (n, 2), generator=g).float()  # never reached
-    last = step == length - 1
-    return TensorDict(
-        {
-            "observation": torch.stack([ep, step], -1).float(),
-            "desired_goal": goal,
-            "achieved_goal": torch.stack([ep, step], -1).float(),
-            "action": torch.zeros(n, dtype=torch.long),
-            "length": length,
-            "env": env,
-            "next": {
-                "observation": torch.stack([ep, step + 1], -1).float(),
-                "desired_goal": goal,
-                "achieved_goal": torch.stack([ep, step + 1], -1).float(),
-                "reward": -torch.ones(n, 1),
-                "terminated": torch.zeros(n, 1, dtype=torch.bool),
-                "truncated": last[:, None],
-                "done": last[:, None],
-            },
-        },
-        [n],
-    )
-
-
-def write(rb, stream, chunk):
-    for i in range(0, stream.numel(), chunk):
-        rb.extend(stream[i : i + chunk])
+from tests.helpers.goal_data import SparseReachGoal, episode_stream, write
 
 
 def relabelled_samples(rb, n_batches=200):
@@ -114,7 +54,7 @@ def test_goals_come_from_the_same_episode_after_wraparound(strategy, n_envs):
         97 * n_envs - n_envs * 0,
         64,
         her_strategy=strategy,
-        goal_task=ReachGoal(),
+        goal_task=SparseReachGoal(),
         n_envs=n_envs,
     )
     write(rb, stream, chunk=4 * n_envs)
@@ -125,7 +65,7 @@ def test_relabelled_fraction_matches_k():
     torch.manual_seed(0)
     stream = episode_stream(1, [[10] * 100])  # every episode finished
     for k, frac in [(4, 0.8), (1, 0.5), (0, 0.0)]:
-        rb = make_replay_buffer("h", 2000, 256, her_k=k, goal_task=ReachGoal())
+        rb = make_replay_buffer("h", 2000, 256, her_k=k, goal_task=SparseReachGoal())
         write(rb, stream, chunk=50)
         got = relabelled_samples(rb, 100)["her_relabelled"].float().mean().item()
         assert got == pytest.approx(frac, abs=0.01)
@@ -133,7 +73,7 @@ def test_relabelled_fraction_matches_k():
 
 def test_running_episodes_are_not_relabelled():
     stream = episode_stream(1, [[50]])
-    rb = make_replay_buffer("h", 100, 32, goal_task=ReachGoal())
+    rb = make_replay_buffer("h", 100, 32, goal_task=SparseReachGoal())
     write(rb, stream[:49], chunk=7)  # the episode has not ended yet
     assert not relabelled_samples(rb, 20)["her_relabelled"].any()
     write(rb, stream[49:], chunk=1)
@@ -143,7 +83,7 @@ def test_running_episodes_are_not_relabelled():
 def test_goal_never_crosses_the_write_position():
     # one env, one long episode longer than the buffer: the oldest stored steps are overwritten
     stream = episode_stream(1, [[300]])
-    rb = make_replay_buffer("h", 64, 64, her_strategy="episode", goal_task=ReachGoal())
+    rb = make_replay_buffer("h", 64, 64, her_strategy="episode", goal_task=SparseReachGoal())
     write(rb, stream, chunk=5)
     b = relabelled_samples(rb)
     b = b[b["her_relabelled"]]
@@ -154,7 +94,7 @@ def test_goal_never_crosses_the_write_position():
 def test_her_composes_with_cer_and_per(strategy):
     torch.manual_seed(0)
     stream = episode_stream(1, [[20] * 30])
-    rb = make_replay_buffer(strategy, 400, 64, goal_task=ReachGoal())
+    rb = make_replay_buffer(strategy, 400, 64, goal_task=SparseReachGoal())
     write(rb, stream, chunk=10)
     batch = relabelled_samples(rb, 50)
     check_relabelled(batch, "future")
@@ -166,7 +106,7 @@ def test_her_composes_with_cer_and_per(strategy):
 def test_store_mode_writes_k_relabelled_copies_per_transition():
     torch.manual_seed(0)
     stream = episode_stream(1, [[10] * 5])
-    rb = make_replay_buffer("h", 1000, 32, her_mode="store", her_k=2, goal_task=ReachGoal())
+    rb = make_replay_buffer("h", 1000, 32, her_mode="store", her_k=2, goal_task=SparseReachGoal())
     write(rb, stream, chunk=3)
     assert len(rb) == 50 * 3  # originals + 2 copies each
     stored = rb[:]
@@ -189,7 +129,7 @@ def test_store_mode_writes_k_relabelled_copies_per_transition():
     ],
 )
 def test_bad_her_values_are_named(kw, named):
-    kw = {"goal_task": ReachGoal(), **kw}
+    kw = {"goal_task": SparseReachGoal(), **kw}
     with pytest.raises(ValueError, match=named):
         make_replay_buffer("h", 100, 10, **kw)
 
@@ -205,7 +145,7 @@ def _cut_then_next_episode(n_envs):
 def test_an_episode_cut_on_resume_ends_where_it_was_cut(n_envs):
     torch.manual_seed(0)
     cut, following = _cut_then_next_episode(n_envs)
-    rb = make_replay_buffer("h", 500, 64, goal_task=ReachGoal(), n_envs=n_envs)
+    rb = make_replay_buffer("h", 500, 64, goal_task=SparseReachGoal(), n_envs=n_envs)
     write(rb, cut, chunk=n_envs)
     rb.end_episodes(range(n_envs))
     write(rb, following, chunk=2 * n_envs)
@@ -220,7 +160,7 @@ def test_an_episode_cut_on_resume_ends_where_it_was_cut(n_envs):
 def test_store_mode_relabels_an_episode_cut_on_resume_with_the_next_write():
     torch.manual_seed(0)
     cut, following = _cut_then_next_episode(1)
-    rb = make_replay_buffer("h", 1000, 32, her_mode="store", her_k=2, goal_task=ReachGoal())
+    rb = make_replay_buffer("h", 1000, 32, her_mode="store", her_k=2, goal_task=SparseReachGoal())
     write(rb, cut, chunk=1)
     rb.end_episodes([0])
     write(rb, following, chunk=5)

@@ -17,7 +17,7 @@ from chapter_trl.algos.dqn import make_agent
 from chapter_trl.config import ConfigError, build_component, load_config
 from chapter_trl.replay import make_replay_buffer
 from chapter_trl.replay.samplers import CombinedSampler
-from tests.test_her import ReachGoal, episode_stream, write
+from tests.helpers.goal_data import SparseReachGoal, episode_stream, write
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLER = "replay.sampler={_target_: my_replay.RecentSampler, window: 300}"
@@ -112,7 +112,7 @@ def test_transforms_see_hers_relabelled_batch():
     """After relabelling: the scaled reward is the relabelled goal's reward, times the scale."""
     from my_replay import ScaleReward
 
-    task = ReachGoal()
+    task = SparseReachGoal()
     torch.manual_seed(0)
     rb = make_replay_buffer("h", 256, 64, goal_task=task, transforms=[ScaleReward(0.5)])
     write(rb, episode_stream(1, [[7, 13, 9, 20, 11, 17, 5, 30, 12]]), chunk=6)

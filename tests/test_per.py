@@ -1,22 +1,17 @@
 """PER: sampling frequencies, importance weights, max priority for new items, beta schedule."""
 
-import math
-
 import pytest
 import torch
 from tensordict import TensorDict
 
 from chapter_trl.replay import make_replay_buffer
+from tests.helpers.replay_data import chi2_critical
 
 
 def _filled(n, capacity=None, **kw):
     rb = make_replay_buffer("p", capacity or n, 4, **kw)
     rb.extend(TensorDict(x=torch.arange(n, dtype=torch.float32), batch_size=[n]))
     return rb
-
-
-def chi2_critical(df, z=3.09):  # upper 0.1% point, Wilson-Hilferty approximation
-    return df * (1 - 2 / (9 * df) + z * math.sqrt(2 / (9 * df))) ** 3
 
 
 def test_sampling_frequencies_match_priorities_to_the_alpha():

@@ -8,8 +8,14 @@ from tensordict import TensorDict
 
 from chapter_trl.replay import make_replay_buffer
 from chapter_trl.replay.samplers import RankPrioritizedSampler
-from tests.test_per import chi2_critical
-from tests.test_replay_state import _assert_same, _fill, _next_samples, _use
+from tests.helpers.replay_data import (
+    assert_same_samples,
+    build_buffer,
+    chi2_critical,
+    fill_buffer,
+    next_samples,
+    use_buffer,
+)
 
 
 def _filled(n, strategy="p", capacity=None, **kw):
@@ -115,15 +121,14 @@ def test_cer_forces_the_newest_with_the_weights_of_their_ranks():
 
 @pytest.mark.parametrize("strategy", ["p", "cp", "ph", "chp"])
 def test_state_dict_round_trip(strategy):
-    from tests.test_replay_state import _build
 
     torch.manual_seed(0)
-    rb = _build(strategy, prioritization="rank")
-    _fill(rb)
-    _use(rb)
-    copy = _build(strategy, prioritization="rank")
+    rb = build_buffer(strategy, prioritization="rank")
+    fill_buffer(rb)
+    use_buffer(rb)
+    copy = build_buffer(strategy, prioritization="rank")
     copy.load_state_dict(rb.state_dict())
-    _assert_same(_next_samples(rb, 7), _next_samples(copy, 7))
+    assert_same_samples(next_samples(rb, 7), next_samples(copy, 7))
 
 
 def test_unknown_prioritization_is_refused():

@@ -2,33 +2,12 @@
 
 import pytest
 import torch
-from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage
 
 from chapter_trl.replay.storage import GatherMemmapStorage, GatherTensorStorage
+from tests.helpers.replay_data import assert_equal_tds, tensor_data
 
 PAIRS = [(LazyTensorStorage, GatherTensorStorage), (LazyMemmapStorage, GatherMemmapStorage)]
-
-
-def _data(n: int) -> TensorDict:
-    g = torch.Generator().manual_seed(0)
-    return TensorDict(
-        {
-            "observation": torch.randn(n, 4, generator=g),
-            "action": torch.randint(2, (n,), generator=g),
-            "pixels": torch.randint(0, 255, (n, 2, 3), dtype=torch.uint8, generator=g),
-            "next": {"reward": torch.randn(n, 1, generator=g), "done": torch.zeros(n, 1).bool()},
-        },
-        [n],
-    )
-
-
-def _equal(a, b) -> None:
-    assert type(a) is type(b) and a.batch_size == b.batch_size
-    assert set(a.keys(True, True)) == set(b.keys(True, True))
-    for key in a.keys(True, True):
-        assert a[key].dtype == b[key].dtype and torch.equal(a[key], b[key]), key
-    assert a["next"].batch_size == b["next"].batch_size
 
 
 @pytest.mark.parametrize("theirs,ours", PAIRS, ids=["tensor", "memmap"])
@@ -37,7 +16,7 @@ def test_every_index_gets_what_torchrls_storage_gets(theirs, ours, full):
     capacity, n = 40, 40 if full else 25  # a storage filled in part, then wholly
     a, b = theirs(capacity), ours(capacity)
     for s in (a, b):
-        s.set(torch.arange(n), _data(n))
+        s.set(torch.arange(n), tensor_data(n))
     g = torch.Generator().manual_seed(1)
     indices = [
         torch.randint(n, (64,), generator=g),  # a sampled batch: the fast gather
@@ -48,7 +27,7 @@ def test_every_index_gets_what_torchrls_storage_gets(theirs, ours, full):
         slice(2, 9),
     ]
     for index in indices:
-        _equal(a.get(index), b.get(index))
+        assert_equal_tds(a.get(index), b.get(index))
     with pytest.raises(IndexError):
         a.get(torch.tensor([n]) if not full else torch.tensor([capacity]))
     with pytest.raises(IndexError):
@@ -57,10 +36,10 @@ def test_every_index_gets_what_torchrls_storage_gets(theirs, ours, full):
 
 def test_a_non_tensor_leaf_goes_to_torchrls_get():
     a, b = LazyTensorStorage(10), GatherTensorStorage(10)
-    data = _data(6)
+    data = tensor_data(6)
     data["name"] = ["step"] * 6  # non-tensor data
     for s in (a, b):
         s.set(torch.arange(6), data)
     index = torch.tensor([1, 4])
     assert b.get(index)["name"] == a.get(index)["name"]
-    _equal(a.get(index).exclude("name"), b.get(index).exclude("name"))
+    assert_equal_tds(a.get(index).exclude("name"), b.get(index).exclude("name"))

@@ -23,7 +23,7 @@ from chapter_trl.replay.samplers import (
     CombinedSampler,
     RankPrioritizedSampler,
 )
-from tests.test_her import ReachGoal, episode_stream
+from tests.helpers.goal_data import SparseReachGoal, episode_stream
 
 
 def _data(n, start=0):
@@ -51,7 +51,7 @@ def test_update_tensordict_priority_reaches_every_prioritized_sampler(strategy, 
     TorchRL's buffer only does it for a ``PrioritizedSampler``, so it silently skipped CER and
     rank PER. One transition given all the priority is then drawn nearly always."""
     torch.manual_seed(0)
-    kw = {"goal_task": ReachGoal()} if "h" in strategy else {}
+    kw = {"goal_task": SparseReachGoal()} if "h" in strategy else {}
     rb = make_replay_buffer(strategy, 64, 16, alpha=1.0, prioritization=prioritization, **kw)
     data = episode_stream(1, [[32]]) if "h" in strategy else _data(32)
     rb.extend(data)
@@ -163,7 +163,7 @@ def test_multidimensional_storages_are_refused_naming_what_is_supported(sampler)
 @pytest.mark.parametrize("her_mode", ["sample", "store"])
 def test_her_empty_forgets_the_episodes_it_held(her_mode):
     torch.manual_seed(0)
-    rb = make_replay_buffer("h", 200, 32, goal_task=ReachGoal(), her_mode=her_mode, her_k=4)
+    rb = make_replay_buffer("h", 200, 32, goal_task=SparseReachGoal(), her_mode=her_mode, her_k=4)
     rb.extend(episode_stream(1, [[10, 10, 10]], seed=0))
     rb.empty()
     assert len(rb) == 0
@@ -181,12 +181,12 @@ def test_her_empty_forgets_the_episodes_it_held(her_mode):
 @pytest.mark.parametrize("her_k", [math.inf, float("nan"), -1])
 def test_her_k_must_be_finite(her_k):
     with pytest.raises(ValueError, match="replay.her_k"):
-        make_replay_buffer("h", 100, 10, goal_task=ReachGoal(), her_k=her_k)
+        make_replay_buffer("h", 100, 10, goal_task=SparseReachGoal(), her_k=her_k)
 
 
 @pytest.mark.parametrize("her_mode", ["sample", "store"])
 def test_her_names_a_missing_goal_key(her_mode):
-    rb = make_replay_buffer("h", 100, 10, goal_task=ReachGoal(), her_mode=her_mode)
+    rb = make_replay_buffer("h", 100, 10, goal_task=SparseReachGoal(), her_mode=her_mode)
     data = episode_stream(1, [[5]]).exclude("desired_goal")
     with pytest.raises(ValueError, match="HER needs the keys desired_goal in every"):
         rb.extend(data)

@@ -39,6 +39,7 @@ from chapter_trl.replay.samplers import (
     RankPrioritizedSampler,
     UniformSampler,
 )
+from tests.helpers.goal_data import UnitReachGoal, episodes
 
 BATCH = 3
 
@@ -431,7 +432,6 @@ def test_trajectories_in_a_list_storage_under_per(sampler, stack):
 def test_a_her_buffers_generator_makes_its_goals_repeat(her_mode, strategy):
     """HER draws which rows to relabel and their goals; with the buffer's generator those repeat
     as TorchRL's index draws do, whatever the global RNG does."""
-    from tests.test_torchrl_rb_ported import ReachGoal, episodes
 
     def draw(global_seed):
         rb = make_replay_buffer(
@@ -440,7 +440,7 @@ def test_a_her_buffers_generator_makes_its_goals_repeat(her_mode, strategy):
             16,
             her_mode=her_mode,
             her_strategy="future",
-            goal_task=ReachGoal(),
+            goal_task=UnitReachGoal(),
             generator=torch.Generator().manual_seed(7),
         )
         torch.manual_seed(global_seed)
@@ -461,16 +461,14 @@ TRANSFORM_BUFFERS = ["baseline", "c", "p", "h", "chp", "h-store"]
 
 
 def goal_rb(name: str, **kwargs):
-    from tests.test_torchrl_rb_ported import ReachGoal
 
     strategy, _, mode = name.partition("-")
     return make_replay_buffer(
-        strategy, 200, 16, her_mode=mode or "sample", goal_task=ReachGoal(), **kwargs
+        strategy, 200, 16, her_mode=mode or "sample", goal_task=UnitReachGoal(), **kwargs
     )
 
 
 def goal_data():
-    from tests.test_torchrl_rb_ported import episodes
 
     data = episodes([6, 9, 5], tag="step")
     data["pixels"] = torch.randn(20, 2, 3, 1)  # an image-like key for shape transforms

@@ -30,6 +30,7 @@ from chapter_trl.replay.samplers import (
     CombinedSampler,
     RankPrioritizedSampler,
 )
+from tests.helpers.goal_data import UnitReachGoal, episodes
 
 # --- prioritized (test_prioritized.py) ---------------------------------------------------------
 # buffers a user builds: TorchRL's prioritized buffer (the reference) and ours, by strategy
@@ -244,18 +245,8 @@ def test_trajectories_in_a_two_dimensional_storage_are_refused_by_ours():
 HER_BUFFERS = ["torchrl", "ours", "ours-store"]
 
 
-class ReachGoal:
-    """Our goal functions; TorchRL's buffer takes ``reward_fn`` (the same rule, below)."""
-
-    def compute_reward(self, achieved_goal, desired_goal, td):
-        return (achieved_goal == desired_goal).all(-1, keepdim=True).float()
-
-    def compute_terminated(self, achieved_goal, desired_goal, td):
-        return (achieved_goal == desired_goal).all(-1, keepdim=True)
-
-
 def _reach_reward(td):
-    return ReachGoal().compute_reward(td["achieved_goal"], td["desired_goal"], td)
+    return UnitReachGoal().compute_reward(td["achieved_goal"], td["desired_goal"], td)
 
 
 def her_buffer(name: str, strategy: str, relabel: float, batch: int):
@@ -277,7 +268,7 @@ def her_buffer(name: str, strategy: str, relabel: float, batch: int):
         her_strategy=strategy,
         her_k=round(k) if store else k,
         her_mode="store" if store else "sample",
-        goal_task=ReachGoal(),
+        goal_task=UnitReachGoal(),
     )
 
 
@@ -289,38 +280,6 @@ def relabelled(name: str, batch: TensorDict, relabel: float) -> torch.Tensor:
     if name == "ours-store":
         return batch["desired_goal"][:, 0] != -5.0
     return batch["her_relabelled"].reshape(-1)
-
-
-def episodes(lengths: list[int], tag: str) -> TensorDict:
-    """Episodes back to back; achieved goals carry the step's global position (``tag="step"``)
-    or its episode's number (``tag="episode"``) in every coordinate; goals are never reached."""
-    n = sum(lengths)
-    ends = torch.tensor(lengths).cumsum(0) - 1
-    done = torch.zeros(n, 1, dtype=torch.bool)
-    done[ends] = True
-    episode = torch.repeat_interleave(torch.arange(len(lengths)), torch.tensor(lengths))
-    ids = torch.arange(n) if tag == "step" else episode
-    achieved = ids.float()[:, None].expand(n, 3).clone()
-    goal = torch.full((n, 3), -5.0)
-    return TensorDict(
-        {
-            "observation": torch.randn(n, 4),
-            "desired_goal": goal,
-            "achieved_goal": achieved,
-            "action": torch.randn(n, 2),
-            "episode": episode,
-            "next": {
-                "observation": torch.randn(n, 4),
-                "desired_goal": goal.clone(),
-                "achieved_goal": achieved.clone(),
-                "reward": torch.full((n, 1), -99.0),
-                "done": done,
-                "terminated": done.clone(),
-                "truncated": torch.zeros(n, 1, dtype=torch.bool),
-            },
-        },
-        [n],
-    )
 
 
 def _index(name, rb):
@@ -438,6 +397,6 @@ def test_every_row_relabelled_has_no_equivalent_in_ours():
     rb = her_buffer("ours", "future", relabel=0.99, batch=200)
     rb.extend(episodes([25] * 8, tag="step"))
     with pytest.raises(ValueError, match="finite"):
-        make_replay_buffer("h", 10, 2, her_k=float("inf"), goal_task=ReachGoal())
+        make_replay_buffer("h", 10, 2, her_k=float("inf"), goal_task=UnitReachGoal())
     share = torch.cat([rb.sample()["her_relabelled"] for _ in range(20)]).float().mean()
     assert 0.97 < share < 1.0
