@@ -725,10 +725,9 @@ def test_two_cpus_of_one_name_but_other_arithmetic_are_two_kinds(study):
 def _fewer_bootstrap_draws(monkeypatch):
     """The report's bootstraps at 200 draws (2,000 in a real report): the tests check what the
     report shows and how it is computed, not the third digit of an interval."""
-    from chapter_trl.report import plots, stats
+    from chapter_trl.report import stats
 
     monkeypatch.setattr(stats, "BOOTSTRAP_REPS", 200)
-    monkeypatch.setattr(plots, "BOOTSTRAP_REPS", 200)
 
 
 @pytest.mark.parametrize("kind", ["continuous", "ties", "identical", "one_run"])
@@ -752,3 +751,44 @@ def test_probability_of_improvement_is_rliables_bit_for_bit(kind):
         assert ours == theirs and type(ours) is type(theirs)
     assert probability_of_improvement(np.ones((3, 1)), np.zeros((2, 1))) == 1.0
     assert probability_of_improvement(np.zeros((3, 1)), np.zeros((2, 1))) == 0.5
+
+
+@pytest.mark.parametrize("shape", [(5, 1), (10, 3), (3, 24)])
+def test_bootstrap_intervals_are_rliables_bit_for_bit(shape):
+    """The report's bootstrap (``stats.stratified_bootstrap``, drawn in one call and evaluated
+    over all draws at once) gives rliable's ``get_interval_estimates`` exactly, for each
+    statistic the report bootstraps, ties included; and its performance profiles rliable's
+    ``create_performance_profile``."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    from chapter_trl.report import stats
+
+    rng = np.random.default_rng(shape[0] * shape[1])
+    x, y = rng.random(shape) + 0.1, rng.random(shape) + 0.1
+    x[0, 0] = y[1, 0]  # a tie
+    cases = [
+        ((x, y), stats.probability_of_improvement, stats.improvement_over_draws),
+        ((x, y), stats.log_ratio, stats.log_ratio_over_draws),
+        ((x, y), stats.probability_of_improvement, None),  # the loop, for unequal shapes
+        (x, metrics.aggregate_iqm, stats.iqm_over_draws),
+    ]
+    for scores, func, over_draws in cases:
+        ours = stats.bootstrap_interval(scores, func, over_draws)
+        with stats.rliable_draws():
+            point, ci = rly.get_interval_estimates(
+                {"x": scores},
+                lambda *m, f=func: np.array([f(*m)]),
+                reps=stats.BOOTSTRAP_REPS,
+                random_state=np.random.RandomState(0),
+            )
+        assert ours == (float(np.ravel(point["x"])[0]), *map(float, np.ravel(ci["x"])))
+    taus = np.linspace(-0.25, 1.25, 61)
+    profiles, cis = stats.performance_profiles({"a": x, "b": y}, taus)
+    with stats.rliable_draws():
+        theirs, their_cis = rly.create_performance_profile(
+            {"a": x, "b": y}, taus, reps=stats.BOOTSTRAP_REPS
+        )
+    for key in ("a", "b"):
+        assert np.array_equal(profiles[key], theirs[key])
+        assert np.array_equal(cis[key], their_cis[key])

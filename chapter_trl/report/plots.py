@@ -11,7 +11,7 @@ import numpy as np
 
 from chapter_trl.plotting import pyplot
 from chapter_trl.report.io import Design, read_scalar
-from chapter_trl.report.stats import BOOTSTRAP_REPS, last_eval_curve, rliable_draws
+from chapter_trl.report.stats import last_eval_curve, performance_profiles
 from chapter_trl.strategies import parse_strategy
 
 
@@ -131,11 +131,8 @@ def _save(fig, title: str, path: Path) -> Path:
 
 def plot_profiles(score_dict, path: Path, title: str) -> Path:
     plt = pyplot()
-    from rliable import library as rly
-
     taus = np.linspace(-0.25, 1.25, 61)
-    with rliable_draws():
-        profiles, cis = rly.create_performance_profile(score_dict, taus, reps=BOOTSTRAP_REPS)
+    profiles, cis = performance_profiles(score_dict, taus)
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for i, (strategy, profile) in enumerate(profiles.items()):
         ax.plot(taus, profile, color=f"C{i}", label=strategy)

@@ -194,20 +194,108 @@ def rliable_draws(seed: int = 0):
         np.random.set_state(state)
 
 
-def bootstrap_interval(scores, func) -> tuple[float, float, float]:
-    """(point, lower, upper) of ``func`` with rliable's stratified bootstrap (95%, seeded).
-    ``scores``: a runs x tasks matrix, or a tuple of them (resampled independently)."""
-    from rliable import library as rly
+def stratified_bootstrap(
+    args, func, reps: int | None = None, level: float = CI_LEVEL, over_draws=None
+):
+    """(point, lower, upper) arrays of ``func(*args)``: rliable's stratified bootstrap
+    (``StratifiedBootstrap`` for one runs x tasks matrix, ``StratifiedIndependentBootstrap``
+    for several, each resampled on its own within each task) with arch's percentile interval,
+    the same numbers bit for bit: the same draws from numpy's global RNG in the same order (the
+    caller seeds it, ``rliable_draws``), the same statistic on the same resamples, the same
+    percentiles. ``over_draws``: ``func`` for arrays with a leading axis of draws, giving each
+    draw's value exactly as ``func`` would (then, where the matrices have one shape, the draws
+    are made in one call: rliable's ``np.random.choice`` per draw is ``randint`` per draw, and
+    consecutive ``randint`` calls give one larger call's numbers).
 
-    with rliable_draws():
-        point, ci = rly.get_interval_estimates(
-            {"x": scores},
-            lambda *m: np.array([func(*m)]),
-            reps=BOOTSTRAP_REPS,
-            random_state=np.random.RandomState(0),
+    Why not rliable's: each of its draws goes through arch's bootstrap machinery and a
+    ``np.random.choice`` call, and a report makes ~100 intervals of 2,000 draws and two
+    performance profiles, which was most of its time (``tests/test_report.py`` compares the
+    two)."""
+    reps = BOOTSTRAP_REPS if reps is None else reps
+    args = [np.asarray(a) for a in args]
+    point = np.asarray(func(*args))
+    tasks = [np.arange(a.shape[1])[None, :] for a in args]
+    if over_draws is not None and len({a.shape for a in args}) == 1:
+        n = args[0].shape[0]
+        draws = np.random.randint(0, n, size=(reps, len(args), *args[0].shape))
+        results = np.asarray(
+            over_draws(*(a[draws[:, i], t] for i, (a, t) in enumerate(zip(args, tasks))))
         )
-    lo, hi = np.ravel(ci["x"])
-    return float(np.ravel(point["x"])[0]), float(lo), float(hi)
+        results = results.reshape(reps, -1)
+    else:
+        results = np.zeros((reps, 1 if np.isscalar(point) else point.shape[0]))
+        for rep in range(reps):
+            results[rep] = func(
+                *(
+                    a[np.random.choice(a.shape[0], a.shape, replace=True), t]
+                    for a, t in zip(args, tasks, strict=True)
+                )
+            )
+    alpha = (1.0 - level) / 2
+    percentiles = [100 * p for p in np.array([[alpha, 1.0 - alpha]] * results.shape[1])]
+    bounds = np.array(
+        [np.percentile(results[:, i], list(percentiles[i])) for i in range(results.shape[1])]
+    )
+    return point, bounds[:, 0], bounds[:, 1]
+
+
+def bootstrap_interval(scores, func, over_draws=None) -> tuple[float, float, float]:
+    """(point, lower, upper) of ``func`` with rliable's stratified bootstrap (95%, seeded).
+    ``scores``: a runs x tasks matrix, or a tuple of them (resampled independently);
+    ``over_draws``: see ``stratified_bootstrap``."""
+    args = list(scores) if isinstance(scores, tuple) else [scores]
+    with rliable_draws():
+        point, lo, hi = stratified_bootstrap(
+            args, lambda *m: np.array([func(*m)]), over_draws=over_draws
+        )
+    return float(np.ravel(point)[0]), float(lo[0]), float(hi[0])
+
+
+def improvement_over_draws(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``probability_of_improvement`` of each draw (leading axis) of ``x`` and ``y``."""
+    won = _pairs_won(x[:, :, None, :], y[:, None, :, :], (1, 2))
+    return np.ascontiguousarray(won).mean(axis=1)
+
+
+def log_ratio(x: np.ndarray, y: np.ndarray) -> float:
+    """The geometric mean ratio x / y of matched runs: exp of the mean log ratio."""
+    return math.exp(np.mean(np.log(x / y)))
+
+
+def log_ratio_over_draws(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``log_ratio`` of each draw (leading axis) of ``x`` and ``y``."""
+    means = np.log(x / y).reshape(len(x), -1).mean(axis=1)
+    return np.array([math.exp(m) for m in means])
+
+
+def iqm_over_draws(scores: np.ndarray) -> np.ndarray:
+    """rliable's ``aggregate_iqm`` (the 25%-trimmed mean of all runs and tasks) of each draw."""
+    from scipy.stats import trim_mean
+
+    return trim_mean(scores.reshape(len(scores), -1), 0.25, axis=1)
+
+
+def performance_profiles(score_dict: dict, taus: np.ndarray, reps: int | None = None):
+    """rliable's ``create_performance_profile(score_dict, taus, reps=reps)`` bit for bit (the
+    fraction of runs, over all tasks, with a score above each tau, and its stratified-bootstrap
+    interval), its draws seeded as ``rliable_draws`` seeds them: (profiles, {key: [lower,
+    upper]})."""
+    taus = np.asarray(taus)
+
+    def profile(scores):
+        return (scores[None] > taus[:, None, None]).mean(axis=(1, 2))
+
+    def profile_over_draws(scores):
+        return (scores[:, None] > taus[None, :, None, None]).mean(axis=(2, 3))
+
+    profiles, cis = {}, {}
+    with rliable_draws():
+        for key, scores in score_dict.items():
+            point, lo, hi = stratified_bootstrap(
+                [scores], profile, reps, over_draws=profile_over_draws
+            )
+            profiles[key], cis[key] = point, np.vstack((lo, hi))
+    return profiles, cis
 
 
 def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> np.floating:

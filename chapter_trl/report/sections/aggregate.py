@@ -18,6 +18,7 @@ from chapter_trl.report.sections.buffer_size import capacity_cells
 from chapter_trl.report.stats import (
     bootstrap_interval,
     common_seeds,
+    iqm_over_draws,
 )
 from chapter_trl.strategies import STRATEGIES, parse_strategy
 
@@ -64,7 +65,7 @@ def aggregate(design: Design, runs, scores, fig_dir: Path, group: str = "") -> s
         out.append("| strategy | seeds | IQM [95% CI] |")
         out.append("| --- | ---: | --- |")
         for strategy, matrix in score_dict.items():
-            point, lo, hi = bootstrap_interval(matrix, metrics.aggregate_iqm)
+            point, lo, hi = bootstrap_interval(matrix, metrics.aggregate_iqm, iqm_over_draws)
             out.append(f"| `{strategy}` | {matrix.shape[0]} | {point:.2f} [{lo:.2f}, {hi:.2f}] |")
         missing = [s for s in strategies if s not in score_dict]
         if missing:

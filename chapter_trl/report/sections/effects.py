@@ -3,7 +3,6 @@ correction and what is named."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +22,9 @@ from chapter_trl.report.significance import (
 )
 from chapter_trl.report.stats import (
     bootstrap_interval,
+    improvement_over_draws,
+    log_ratio,
+    log_ratio_over_draws,
     matched_pairs,
     probability_of_improvement,
     ragged_improvement,
@@ -40,7 +42,7 @@ def _effects(usable, runs, scores, finals) -> list[tuple[float, float, float]]:
     to the fewest."""
     equal = len({len(seeds) for *_, seeds in usable}) == 1
 
-    def column(value, matrix_stat, ragged_stat):
+    def column(value, matrix_stat, over_draws, ragged_stat):
         pairs = [
             tuple(np.array([value(cell, strategy, k) for k in seeds]) for strategy in (w, wo))
             for cell, wo, w, seeds in usable
@@ -48,11 +50,14 @@ def _effects(usable, runs, scores, finals) -> list[tuple[float, float, float]]:
         if not equal:
             return ragged_interval(pairs, ragged_stat)
         with_, without = (np.stack([pair[side] for pair in pairs], axis=1) for side in (0, 1))
-        return bootstrap_interval((with_, without), matrix_stat)
+        return bootstrap_interval((with_, without), matrix_stat, over_draws)
 
     out = [
         column(
-            lambda c, s, k, v=values: v[(c, s, k)], probability_of_improvement, ragged_improvement
+            lambda c, s, k, v=values: v[(c, s, k)],
+            probability_of_improvement,
+            improvement_over_draws,
+            ragged_improvement,
         )
         for values in (scores, finals)
     ]
@@ -60,7 +65,8 @@ def _effects(usable, runs, scores, finals) -> list[tuple[float, float, float]]:
         out.append(
             column(
                 lambda c, s, k, u=unit: runs[(c, s, k)].to_convergence(u)[0],
-                lambda a, b: math.exp(np.mean(np.log(a / b))),
+                log_ratio,
+                log_ratio_over_draws,
                 ragged_log_ratio,
             )
         )
