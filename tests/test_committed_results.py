@@ -88,3 +88,29 @@ def test_every_committed_report_regenerates_byte_identical(study, tmp_path, monk
     assert made.read_text() == committed.read_text(), f"{study}/report.md differs: regenerate it"
     figures = lambda root: sorted(p.name for p in (root / "figures").glob("*.png"))  # noqa: E731
     assert figures(tmp_path / study) == figures(ROOT / study)
+
+
+@pytest.mark.parametrize("study", REPORTS)
+def test_every_named_effect_in_a_committed_report_passes_the_naming_rule(study):
+    """Read back from the report as a reader sees it: a pair is named "helps" or "hurts" exactly
+    where its score's corrected q is below 0.05 and the score's and the final score's P(with >
+    without) lie on that side of 0.5; every named pair is in the closing sentences."""
+    text = (ROOT / study / "report.md").read_text()
+    rows = [line.split("|")[1:-1] for line in text.splitlines() if line.count("|") == 13]
+    rows = [[c.strip() for c in r] for r in rows if r[0].strip() in ("C", "P", "H")]
+    assert rows, f"{study}: no per-cell rows found"
+    for letter, cell, pair, _, score, score_p, final, *_, verdict in rows:
+        q = re.search(r"\((.+)\)", score_p).group(1)
+        point, final_point = float(score.split()[0]), float(final.split()[0])
+        expected = ""
+        if q != "-" and float(q) < 0.05:
+            expected = (
+                {True: "helps", False: "hurts"}.get(point > 0.5)
+                if ((point > 0.5) == (final_point > 0.5) and 0.5 not in (point, final_point))
+                else ""
+            )
+        assert verdict == expected, (cell, pair, score, score_p, final, verdict)
+        if verdict:
+            assert (
+                f"{letter} on {cell} ({pair})" in text.split(f"Where the technique {verdict}:")[1]
+            )
