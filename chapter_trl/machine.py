@@ -13,29 +13,38 @@ from pathlib import Path
 ISA_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")
 
 
-@functools.cache
-def _first_cpu() -> dict[str, str]:
-    """The first processor's fields in /proc/cpuinfo ("model name", "flags", "vendor_id", ...);
-    empty where there is no such file."""
-    cpuinfo = Path("/proc/cpuinfo")
+def first_processor(cpuinfo: str) -> dict[str, str]:
+    """The first processor's fields ("model name", "flags", "vendor_id", ...) of a
+    /proc/cpuinfo text: its first block, up to the first blank line; the first of a repeated
+    key wins."""
     fields: dict[str, str] = {}
-    if cpuinfo.exists():
-        for line in cpuinfo.read_text().splitlines():
-            if not line.strip():
-                break  # the end of the first processor's block
-            key, _, value = line.partition(":")
-            fields.setdefault(key.strip(), value.strip())
+    for line in cpuinfo.splitlines():
+        if not line.strip():
+            break  # the end of the first processor's block
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
     return fields
 
 
 @functools.cache
+def _first_cpu() -> dict[str, str]:
+    """``first_processor`` of this machine's /proc/cpuinfo; empty where there is no such file."""
+    cpuinfo = Path("/proc/cpuinfo")
+    return first_processor(cpuinfo.read_text()) if cpuinfo.exists() else {}
+
+
+@functools.cache
 def cpu_info() -> dict:
-    """{"model": the CPU's name, "isa": the ``ISA_FLAGS`` it has, "torch_capability": the vector
-    ISA torch's kernels dispatch to, "blas": torch's BLAS and its version, "torch": torch's
-    version}."""
+    """``describe_cpu`` of this machine's first processor."""
+    return describe_cpu(_first_cpu())
+
+
+def describe_cpu(cpu: dict[str, str]) -> dict:
+    """{"model": the CPU's name, "isa": the ``ISA_FLAGS`` it has, in that order,
+    "torch_capability": the vector ISA torch's kernels dispatch to, "blas": torch's BLAS and its
+    version, "torch": torch's version}, from ``first_processor``'s fields."""
     import torch
 
-    cpu = _first_cpu()
     flags = set(cpu.get("flags", "").split())
     return {
         "model": cpu.get("model name") or platform.processor() or platform.machine(),
