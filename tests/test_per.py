@@ -1,52 +1,103 @@
-"""PER: sampling frequencies, importance weights, max priority for new items, beta schedule."""
+"""PER under both prioritisations (``replay.prioritization``: proportional, |delta|^alpha, and
+rank, rank^-alpha): sampling frequencies and importance weights against their formulas, new
+items at the top, beta's schedule, the rank sampler's re-sort, CER on top, checkpoints, bad
+values, and a learning run."""
 
 import pytest
 import torch
 from tensordict import TensorDict
 
 from chapter_trl.replay import make_replay_buffer
-from tests.helpers.replay_data import chi2_critical
+from chapter_trl.replay.samplers import RankPrioritizedSampler
+from tests.helpers.replay_data import (
+    assert_same_samples,
+    build_buffer,
+    chi2_critical,
+    fill_buffer,
+    next_samples,
+    use_buffer,
+)
+
+EPS = 1e-6  # make_replay_buffer's default replay.eps
+PRIORITIZATIONS = ["proportional", "rank"]
 
 
-def _filled(n, capacity=None, **kw):
-    rb = make_replay_buffer("p", capacity or n, 4, **kw)
+def _filled(n, prioritization="proportional", strategy="p", capacity=None, **kw):
+    rb = make_replay_buffer(strategy, capacity or n, 4, prioritization=prioritization, **kw)
     rb.extend(TensorDict(x=torch.arange(n, dtype=torch.float32), batch_size=[n]))
+    if prioritization == "rank":
+        _sampler(rb).sort_every = 1  # exact ranks: re-sort after every update
     return rb
 
 
-def test_sampling_frequencies_match_priorities_to_the_alpha():
+def _sampler(rb):
+    s = rb.sampler
+    return s.base if hasattr(s, "base") else s
+
+
+def _ranks(delta):
+    """1-based rank of each item, 1 = the largest |delta|."""
+    order = torch.argsort(delta, descending=True)
+    ranks = torch.empty_like(order)
+    ranks[order] = torch.arange(1, len(delta) + 1)
+    return ranks
+
+
+def _priority(delta, prioritization, alpha):
+    """The paper's p_i: (|delta_i| + eps)^alpha, or rank(i)^-alpha."""
+    if prioritization == "rank":
+        return _ranks(delta).double() ** -alpha
+    return (delta.double() + EPS) ** alpha
+
+
+@pytest.mark.parametrize("prioritization", PRIORITIZATIONS)
+def test_sampling_frequencies_match_the_priorities(prioritization):
     torch.manual_seed(0)
-    n, alpha, eps = 40, 0.6, 1e-6
-    rb = _filled(n, alpha=alpha, eps=eps)
+    n, alpha = 40, 0.6
+    rb = _filled(n, prioritization, alpha=alpha)
     delta = torch.rand(n) * 5
     rb.update_priority(torch.arange(n), delta)
     counts = torch.zeros(n)
     draws = 0
     for _ in range(400):
-        idx = rb.sample(500)["index"]
-        counts += torch.bincount(idx, minlength=n)
+        counts += torch.bincount(rb.sample(500)["index"], minlength=n)
         draws += 500
-    p = (delta + eps) ** alpha
+    p = _priority(delta, prioritization, alpha)
     expected = draws * p / p.sum()
     chi2 = ((counts - expected) ** 2 / expected).sum().item()
     assert chi2 < chi2_critical(n - 1), chi2
-    # and the test has power: uniform expectations are rejected
-    uniform = torch.full((n,), draws / n)
-    assert ((counts - uniform) ** 2 / uniform).sum().item() > 10 * chi2_critical(n - 1)
+    # and the test has power: uniform expectations, and the other prioritisation's, fail
+    other = "rank" if prioritization == "proportional" else "proportional"
+    for q in (torch.ones(n, dtype=torch.double), _priority(delta, other, alpha)):
+        q = draws * q / q.sum()
+        assert ((counts - q) ** 2 / q).sum().item() > 10 * chi2_critical(n - 1)
 
 
-def test_importance_weights_follow_the_formula():
+@pytest.mark.parametrize("prioritization", PRIORITIZATIONS)
+def test_importance_weights_follow_the_formula(prioritization):
     torch.manual_seed(1)
     n, alpha, beta = 30, 0.7, 0.5
-    rb = _filled(n, capacity=64, alpha=alpha, beta=beta)
+    rb = _filled(n, prioritization, capacity=64, alpha=alpha, beta=beta)
     delta = torch.rand(n) + 0.1
     rb.update_priority(torch.arange(n), delta)
     batch = rb.sample(256)
-    p = (delta.double() + 1e-6) ** alpha
-    prob = p / p.sum()
-    w = (n * prob) ** -beta
-    expected = (w / w.max())[batch["index"]]
+    p = _priority(delta, prioritization, alpha)
+    w = (n * p / p.sum()) ** -beta
+    drawn = w[batch["index"]]
+    expected = drawn / drawn.max()  # replay.weight_norm=batch, the default: the batch's largest
     torch.testing.assert_close(batch["priority_weight"].double(), expected, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("prioritization", PRIORITIZATIONS)
+def test_beta_anneals_linearly_to_its_final_value(prioritization):
+    rb = _filled(16, prioritization, beta=0.4, beta_final=1.0, beta_steps=10)
+    assert _sampler(rb)._beta == 0.4
+    betas = []
+    for _ in range(12):
+        rb.sample()
+        betas.append(_sampler(rb)._beta)
+    assert betas[4] == pytest.approx(0.4 + 0.6 * 5 / 10)
+    assert betas[9] == pytest.approx(1.0) and betas[-1] == pytest.approx(1.0)
 
 
 def test_new_items_get_the_max_priority_seen():
@@ -55,18 +106,71 @@ def test_new_items_get_the_max_priority_seen():
     rb.update_priority(torch.tensor([2]), torch.tensor([0.5]))  # max stays 3.0
     rb.extend(TensorDict(x=torch.ones(2), batch_size=[2]))
     tree = rb.sampler._sum_tree
-    assert tree[10] == pytest.approx((3.0 + 1e-6) ** 0.6, rel=1e-5)
+    assert tree[10] == pytest.approx((3.0 + EPS) ** 0.6, rel=1e-5)
     assert tree[11] == pytest.approx(tree[9], rel=1e-6)
 
 
-def test_beta_anneals_linearly_to_one():
-    rb = _filled(10, beta=0.4, beta_steps=10)
-    betas = []
-    for _ in range(12):
-        rb.sample(4)
-        betas.append(rb.sampler.beta)
-    assert betas[4] == pytest.approx(0.4 + 0.6 * 5 / 10)
-    assert betas[9] == pytest.approx(1.0) and betas[-1] == pytest.approx(1.0)
+def test_new_items_are_ranked_first_and_overwritten_slots_leave():
+    rb = _filled(8, "rank", capacity=8)
+    sampler = _sampler(rb)
+    rb.update_priority(torch.arange(8), torch.arange(8, dtype=torch.float32))  # 7 ranks first
+    assert sampler.ranking.tolist() == [7, 6, 5, 4, 3, 2, 1, 0]
+    rb.extend(TensorDict(x=torch.zeros(2), batch_size=[2]))  # overwrites slots 0 and 1
+    assert sampler.ranking[:2].tolist() == [1, 0]  # on top at once
+    assert sampler._priority[[0, 1]].tolist() == [7 + 1e-6] * 2  # the max priority seen
+    sampler.sort()  # their old entries leave; the newest stay above slot 7 (same priority)
+    assert sampler.ranking.tolist() == [1, 0, 7, 6, 5, 4, 3, 2]
+
+
+def test_duplicates_past_one_percent_trigger_the_sort():
+    rb = _filled(3000, "rank", capacity=3000)
+    sampler = _sampler(rb)
+    sampler.sort_every = 1000  # the default: only the duplicates trigger this re-sort
+    for n in (16, 14):  # 30 overwrites: not past 1% of 3030 entries
+        rb.extend(TensorDict(x=torch.zeros(n), batch_size=[n]))
+    assert sampler._duplicates == 30 and len(sampler.ranking) == 3030
+    rb.extend(TensorDict(x=torch.zeros(1), batch_size=[1]))  # 31 > 30
+    assert sampler._duplicates == 0 and len(sampler.ranking) == 3000
+    assert sorted(sampler.ranking.tolist()) == list(range(3000))
+
+
+def test_cer_forces_the_newest_with_the_weights_of_their_ranks():
+    torch.manual_seed(2)
+    rb = _filled(32, "rank", strategy="cp", capacity=64, n_latest=2, weight_norm="buffer")
+    assert isinstance(_sampler(rb), RankPrioritizedSampler)
+    batch = rb.sample()
+    assert batch["index"][-2:].tolist() == [30, 31]
+    # written last, ranked first: 31 is rank 1, 30 rank 2; w = (rank / n)^(alpha beta)
+    expected = torch.tensor([(2 / 32) ** (0.6 * 0.4), (1 / 32) ** (0.6 * 0.4)])
+    torch.testing.assert_close(batch["priority_weight"][-2:], expected)
+
+
+@pytest.mark.parametrize("strategy", ["p", "cp", "ph", "chp"])
+def test_state_dict_round_trip(strategy):
+
+    torch.manual_seed(0)
+    rb = build_buffer(strategy, prioritization="rank")
+    fill_buffer(rb)
+    use_buffer(rb)
+    copy = build_buffer(strategy, prioritization="rank")
+    copy.load_state_dict(rb.state_dict())
+    assert_same_samples(next_samples(rb, 7), next_samples(copy, 7))
+
+
+def test_unknown_prioritization_is_refused():
+    with pytest.raises(ValueError, match=r"replay.prioritization='ranked'.*proportional, rank"):
+        make_replay_buffer("p", 64, 16, prioritization="ranked")
+
+
+@pytest.mark.slow
+def test_dqn_with_rank_based_per_learns_cartpole(dqn_cfg):
+    from chapter_trl.algos.dqn import make_agent
+    from chapter_trl.loop import train
+
+    cfg = dqn_cfg("seed=1", "total_frames=60000", "replay.strategy=p", "replay.prioritization=rank")
+    summary = train(cfg, make_agent)
+    assert summary["converged"], summary
+    assert summary["confirm_mean"] >= 475
 
 
 @pytest.mark.parametrize(
