@@ -14,27 +14,25 @@ from chapter_trl.identity import is_finished
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _committed(pattern: str) -> list[str]:
-    if shutil.which("git") is None or not (ROOT / ".git").exists():
-        pytest.skip("not a git checkout: nothing committed to check")
+def _in_git() -> bool:
+    return shutil.which("git") is not None and (ROOT / ".git").exists()
+
+
+def _ls_files(pattern: str) -> list[str]:
+    """The tracked files matching ``pattern``; none outside a git checkout (so it can feed a
+    parametrisation at import time)."""
+    if not _in_git():
+        return []
     out = subprocess.run(
         ["git", "ls-files", "--", pattern], cwd=ROOT, capture_output=True, text=True, check=True
     )
     return out.stdout.split()
 
 
-def _committed_now(pattern: str) -> list[str]:
-    """``_committed`` at import time (a parametrisation), empty outside a git checkout."""
-    if shutil.which("git") is None or not (ROOT / ".git").exists():
-        return []
-    out = subprocess.run(
-        ["git", "ls-files", "--", f"benchmarks/results/{pattern}"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return out.stdout.split()
+def _committed(pattern: str) -> list[str]:
+    if not _in_git():
+        pytest.skip("not a git checkout: nothing committed to check")
+    return _ls_files(pattern)
 
 
 def test_every_committed_run_folder_is_a_finished_run():
@@ -55,7 +53,7 @@ def _made_by(report: Path) -> list[str]:
     return match.group(1).split()
 
 
-REPORTS = sorted(str(Path(*Path(f).parts[:3])) for f in _committed_now("*/report.md"))
+REPORTS = sorted(str(Path(*Path(f).parts[:3])) for f in _ls_files("benchmarks/results/*/report.md"))
 
 
 @pytest.mark.slow

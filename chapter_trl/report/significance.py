@@ -62,9 +62,9 @@ def mann_whitney(x, y) -> float:
     doubled = _doubled_midranks(pooled)
     observed = int(doubled[: len(x)].sum())
     counts = _rank_sum_counts(doubled, len(x))
-    total = float(sum(counts)) if counts.dtype == object else float(counts.sum())
-    below = float(sum(counts[: observed + 1])) / total
-    above = float(sum(counts[observed:])) / total
+    total = math.comb(len(pooled), len(x))  # every split, whatever its rank sum
+    below = float(counts[: observed + 1].sum() / total)
+    above = float(counts[observed:].sum() / total)
     return min(1.0, 2 * min(below, above))
 
 
