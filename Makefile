@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 SEED ?= 1
 
-.PHONY: demo test lint clean
+.PHONY: demo test lint docs clean
 
 $(VENV)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,8 +18,15 @@ test: $(VENV)/.installed
 	$(BIN)/python -m pytest -q -n 2 --durations=15
 
 lint: $(VENV)/.installed
-	$(BIN)/ruff check chapter_trl tests benchmarks examples
-	$(BIN)/ruff format --check chapter_trl tests benchmarks examples
+	$(BIN)/ruff check chapter_trl tests benchmarks experiments examples docs
+	$(BIN)/ruff format --check chapter_trl tests benchmarks experiments examples docs
+
+# the site in site/; read in Chromium where one is installed (Debian's chromium package)
+docs: $(VENV)/.installed
+	$(BIN)/python -m pip install -q -e '.[docs]'
+	$(BIN)/python -m mkdocs build --strict --quiet
+	if command -v chromium >/dev/null || command -v chromium-browser >/dev/null; then \
+		$(BIN)/python docs/check_site.py --site site; fi
 
 clean:
-	rm -rf $(VENV) runs outputs
+	rm -rf $(VENV) runs outputs site

@@ -18,7 +18,7 @@ def pyplot():
 
 
 def bitflip_figure(rows: list[dict], path: Path) -> Path:
-    """The HER paper's Figure 1 from ``benchmarks/bitflip.py``'s results (one JSON object a
+    """The HER paper's Figure 1 from ``experiments/bitflip.py``'s results (one JSON object a
     run): success rate against n, DQN and DQN+HER, a dot per seed and a line through the means."""
     import numpy as np
 

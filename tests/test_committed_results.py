@@ -1,4 +1,4 @@
-"""What is committed under benchmarks/results is only what was run to the end: every committed
+"""What is committed under results/ is only what was run to the end: every committed
 run folder of a study holds a summary of a finished run (a stopped or half-written one, swept in
 by a broad ``git add``, would be read by the report as a result)."""
 
@@ -36,8 +36,8 @@ def _committed(pattern: str) -> list[str]:
 
 
 def test_every_committed_run_folder_is_a_finished_run():
-    # benchmarks/results/<study>/runs/<run>/...
-    folders = {Path(*Path(f).parts[:5]) for f in _committed("benchmarks/results/*/runs/*")}
+    # results/<study>/runs/<run>/...
+    folders = {Path(*Path(f).parts[:4]) for f in _committed("results/*/runs/*")}
     assert folders, "no committed run folders found"
     unfinished = []
     for folder in sorted(folders):
@@ -53,7 +53,7 @@ def _made_by(report: Path) -> list[str]:
     return match.group(1).split()
 
 
-REPORTS = sorted(str(Path(*Path(f).parts[:3])) for f in _ls_files("benchmarks/results/*/report.md"))
+REPORTS = sorted(str(Path(*Path(f).parts[:2])) for f in _ls_files("results/*/report.md"))
 
 
 @pytest.mark.slow

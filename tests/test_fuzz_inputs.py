@@ -85,7 +85,7 @@ def test_an_override_trains_or_is_refused_in_one_line_naming_its_key(key, value,
 
 
 # --- the report over broken run folders ---------------------------------------------------------
-STUDY = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "minatar"
+STUDY = Path(__file__).resolve().parents[1] / "results" / "minatar"
 DAMAGEABLE = [
     "summary.json",
     "config.yaml",

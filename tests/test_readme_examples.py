@@ -1,7 +1,7 @@
-"""The README's examples run as written: each code block marked ``<!-- example: runs -->`` (or
-``<!-- example: prints "..." -->``, whose last printed line must be that) runs in an empty
-folder: a ``python`` block in a fresh interpreter, a ``bash`` block as one script that stops at
-its first failing command, with this interpreter's ``python`` first on the PATH."""
+"""The README's and the docs' examples run as written: each code block marked ``<!-- example: runs
+-->`` (or ``<!-- example: prints "..." -->``, whose last printed line must be that) runs in an
+empty folder: a ``python`` block in a fresh interpreter, a ``bash`` block as one script that stops
+at its first failing command, with this interpreter's ``python`` first on the PATH."""
 
 import os
 import re
@@ -11,17 +11,22 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 MARKED = re.compile(r'<!-- example: (runs|prints "([^"]*)") -->\n```(python|bash)\n(.*?)```', re.S)
 
 
 def examples():
-    found = MARKED.findall(README.read_text())
-    assert found, "the README marks no example"
-    return [
-        pytest.param(language, code, printed or None, id=f"example-{i}-{language}")
-        for i, (_, printed, language, code) in enumerate(found)
-    ]
+    """Each marked block once (a docs page may repeat one of the README's), named by its page."""
+    seen, found = set(), []
+    for page in PAGES:
+        for i, (_, printed, language, code) in enumerate(MARKED.findall(page.read_text())):
+            if (language, code) not in seen:
+                seen.add((language, code))
+                found.append(pytest.param(language, code, printed or None,
+                                          id=f"{page.stem}-{i}-{language}"))  # fmt: skip
+    assert MARKED.search(PAGES[0].read_text()), "the README marks no example"
+    return found
 
 
 @pytest.mark.parametrize("language, code, printed", examples())

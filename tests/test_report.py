@@ -185,12 +185,12 @@ def test_step_ticks_read_in_thousands():
     ]
 
 
-def _benchmark(name: str):
-    """A script of ``benchmarks/`` as a module (they import their siblings by name)."""
+def _experiment(name: str):
+    """A script of ``experiments/`` as a module (they import their siblings by name)."""
     import importlib
     import sys
 
-    folder = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    folder = str(Path(__file__).resolve().parents[1] / "experiments")
     if folder not in sys.path:
         sys.path.insert(0, folder)
     return importlib.import_module(name)
@@ -202,7 +202,7 @@ def test_bitflip_section_shows_the_sweeps_budgets_and_lists_what_has_not_run(tmp
     listed with the command that runs them. The design is the one the benchmark writes."""
     from chapter_trl.report import bitflip_section
 
-    bitflip = _benchmark("bitflip")
+    bitflip = _experiment("bitflip")
 
     def row(n, strategy, seed, budget, success, frames=None):
         return {
@@ -236,7 +236,7 @@ def test_bitflip_section_shows_the_sweeps_budgets_and_lists_what_has_not_run(tmp
     assert "| 40 | 100,000 | 0.00 | not run | not run |" in text
     assert "| 64 | 2,235,000 | not run | not run | not run |" in text
     assert "0.20" not in text
-    missing = text.split("Not run yet: ")[1].split(". `python benchmarks/bitflip.py`")[0]
+    missing = text.split("Not run yet: ")[1].split(". `python experiments/bitflip.py`")[0]
     assert missing.split("; ") == [
         "DQN n=40 seeds 1, 2",
         "DQN+HER n=40 seeds 0, 1, 2",
@@ -252,7 +252,7 @@ def test_bitflip_run_of_one_n_draws_figure_1_over_the_whole_sweep(tmp_path, monk
     """``bitflip.py --ns 50`` (what a session runs to add seeds) used to redraw the committed
     ``bitflip.png`` with n = 50 alone. The figure takes every n of the sweep at its budget; runs
     at an earlier budget rule stay out of it."""
-    bitflip = _benchmark("bitflip")
+    bitflip = _experiment("bitflip")
     rows = [
         {"n": n, "strategy": "h", "seed": 0, "budget_frames": bitflip.bitflip_budget(n)}
         | {"success": 0.95, "frames_to_0.9": 1000}

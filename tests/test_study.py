@@ -282,11 +282,11 @@ def test_other_launchers_run_the_jobs(tmp_path, launcher, plugin):
 
 
 def committed_runs():
-    """(study, run folder): for every (cell, strategy) committed under benchmarks/results/<study>/,
+    """(study, run folder): for every (cell, strategy) committed under results/<study>/,
     its lowest seed's folder (the seed is one key of the hash like any other)."""
     from chapter_trl.report import load_design
 
-    for design_file in sorted(ROOT.glob("benchmarks/results/*/study.yaml")):
+    for design_file in sorted(ROOT.glob("results/*/study.yaml")):
         root = design_file.parent
         design = load_design(root)
         first = {}

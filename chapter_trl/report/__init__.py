@@ -90,7 +90,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("study_dir", type=Path, help="a study folder (study.dir)")
     parser.add_argument("--no-seed-table", action="store_true", help="leave the seed paper out")
-    parser.add_argument("--bitflip", type=Path, help="benchmarks/bitflip.py's results: Figure 1")
+    parser.add_argument("--bitflip", type=Path, help="experiments/bitflip.py's results: Figure 1")
     parser.add_argument(
         "--with",
         dest="also",

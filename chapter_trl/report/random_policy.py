@@ -8,7 +8,7 @@ This runs the same policy (uniform over the task's action space, as the warm-up'
 ``action_spec.rand``) on the same env for whole episodes and writes the returns beside the
 study's runs (``random_policy.json``), where the report reads them for such cells only.
 
-    python -m chapter_trl.report.random_policy benchmarks/results/paper_continuous
+    python -m chapter_trl.report.random_policy results/paper_continuous
         [--cell NAME ...] [--episodes 100] [--seed 0]
 
 Without ``--cell`` it measures the cells whose finished runs ended no warm-up episode.

@@ -6,7 +6,7 @@
 #   python -m chapter_trl study study=buffer_size
 study:
   name: buffer_size
-  dir: benchmarks/results/buffer_size
+  dir: results/buffer_size
   seeds: 5
   run:
     stop_on_convergence: false

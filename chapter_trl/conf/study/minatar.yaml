@@ -7,7 +7,7 @@
 #   python -m chapter_trl study study=minatar start_before=<ISO time>
 study:
   name: minatar
-  dir: benchmarks/results/minatar
+  dir: results/minatar
   seeds: 5
   run:
     total_frames: 1_000_000

@@ -4,10 +4,10 @@
 # strategy gets the same budget per task, at or near rl-baselines3-zoo's step counts
 # (shared/reference/anchors.csv), and runs it in full (stop_on_convergence=false) so that every
 # run has a whole learning curve; convergence is still recorded when it happens.
-#   python -m chapter_trl study study=paper          then   python -m chapter_trl.report benchmarks/results/paper
+#   python -m chapter_trl study study=paper          then   python -m chapter_trl.report results/paper
 study:
   name: paper
-  dir: benchmarks/results/paper
+  dir: results/paper
   seeds: 10
   run:                            # every run of the study
     stop_on_convergence: false
@@ -22,7 +22,7 @@ study:
       recipe: dqn
       strategies: [baseline, c, p, cp]
       overrides: {total_frames: 100_000}     # zoo hyperparameters: chapter_trl/tuned/dqn/Acrobot-v1.yaml
-    BitFlip-20:                   # benchmarks/bitflip.py's settings, 2,500 frames a bit
+    BitFlip-20:                   # experiments/bitflip.py's settings, 2,500 frames a bit
       recipe: dqn
       overrides:
         total_frames: 50_000

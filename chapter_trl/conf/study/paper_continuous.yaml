@@ -2,10 +2,10 @@
 # The seed paper's own DDPG tasks, as goal tasks (scored at the eval goal on the original task's
 # threshold), all 8 strategies x 3 seeds at rl-baselines3-zoo's 300k frames. ~15 h of one core:
 # it runs in parts, the same command continuing it.
-#   python -m chapter_trl study study=paper_continuous  then  python -m chapter_trl.report benchmarks/results/paper_continuous
+#   python -m chapter_trl study study=paper_continuous  then  python -m chapter_trl.report results/paper_continuous
 study:
   name: paper_continuous
-  dir: benchmarks/results/paper_continuous
+  dir: results/paper_continuous
   seeds: 3
   run:
     stop_on_convergence: false

@@ -3,10 +3,10 @@
 # replay.weight_norm=buffer) instead of the sampled batch's (the default): the weights collapse to
 # ~1e-3 and the update with them. study=paper ran this way before the default changed; its p and ph
 # runs of these cells are kept here (the same config hash: buffer is the key's neutral value).
-#   python -m chapter_trl study study=weight_norm     then   python -m chapter_trl.report benchmarks/results/weight_norm
+#   python -m chapter_trl study study=weight_norm     then   python -m chapter_trl.report results/weight_norm
 study:
   name: weight_norm
-  dir: benchmarks/results/weight_norm
+  dir: results/weight_norm
   seeds: 5
   run:
     stop_on_convergence: false

@@ -1,4 +1,4 @@
-"""HER's Figure 1 from benchmarks/bitflip.py's results: success per n and seed, and what has not
+"""HER's Figure 1 from experiments/bitflip.py's results: success per n and seed, and what has not
 run."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from chapter_trl.plotting import bitflip_figure
 def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
     """Figure 1 at the sweep's budgets (runs at other budgets, from earlier budget rules, are
     left out), and the design's runs that have not run yet. The design is the one
-    ``benchmarks/bitflip.py`` wrote beside its results (``bitflip.design.json``)."""
+    ``experiments/bitflip.py`` wrote beside its results (``bitflip.design.json``)."""
     rows = [json.loads(line) for line in Path(jsonl).read_text().splitlines() if line.strip()]
     design = read_bitflip_design(jsonl)
     budgets = dict(sorted((int(n), frames) for n, frames in design["budgets"].items()))
@@ -21,7 +21,7 @@ def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
     lines = [
         "## HER's Figure 1: BitFlip-n",
         "",
-        f"From `{jsonl}` (`python benchmarks/bitflip.py`); success = the confirmed 100-episode "
+        f"From `{jsonl}` (`python experiments/bitflip.py`); success = the confirmed 100-episode "
         "rate when a run reached 0.9, else its last eval.",
         "",
         "| n | budget | DQN success per seed | DQN+HER success per seed | DQN+HER frames to 0.9 |",
@@ -42,7 +42,7 @@ def bitflip_section(jsonl: Path, fig_dir: Path) -> str:
     if missing:
         lines += [
             "",
-            f"Not run yet: {'; '.join(missing)}. `python benchmarks/bitflip.py` runs them "
+            f"Not run yet: {'; '.join(missing)}. `python experiments/bitflip.py` runs them "
             "(and skips the runs above).",
         ]
     return "\n".join(lines)
@@ -53,7 +53,7 @@ def read_bitflip_design(jsonl: Path) -> dict:
     path = Path(jsonl).with_suffix(".design.json")
     if not path.exists():
         raise FileNotFoundError(
-            f"{path} is missing: the BitFlip sweep's design, which `python benchmarks/bitflip.py "
+            f"{path} is missing: the BitFlip sweep's design, which `python experiments/bitflip.py "
             f"--report --out {jsonl}` writes beside its results"
         )
     return json.loads(path.read_text())

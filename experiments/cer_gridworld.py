@@ -20,11 +20,11 @@ chapter_trl's ``CombinedSampler`` around it, reading a storage of indices only
 (``IndexStorage``): a ``TensorDictReplayBuffer`` write per env step costs ~400 us here, which
 would make the sweep's 12M env steps hours.
 
-    python benchmarks/cer_gridworld.py                              # 1e2..1e6, 10 seeds
-    python benchmarks/cer_gridworld.py --capacities 100 1000 --seeds 0 1
+    python experiments/cer_gridworld.py                              # 1e2..1e6, 10 seeds
+    python experiments/cer_gridworld.py --capacities 100 1000 --seeds 0 1
 
-Rows append to ``benchmarks/results/cer_gridworld.jsonl`` (skipped when there, so the same command
-resumes); the figure goes to ``benchmarks/results/cer_gridworld.png``. The last line of output is
+Rows append to ``results/cer_gridworld.jsonl`` (skipped when there, so the same command
+resumes); the figure goes to ``results/cer_gridworld.png``. The last line of output is
 one JSON object with each strategy's median cost per capacity.
 """
 
@@ -37,12 +37,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from results import Results, save_figure, spread
 
 from chapter_trl.plotting import pyplot
 from chapter_trl.replay.samplers import CombinedSampler, UniformSampler
+from results import Results, save_figure, spread
 
-RESULTS = Path(__file__).parent / "results"
+RESULTS = Path(__file__).parents[1] / "results"
 CAPACITIES = (100, 1_000, 10_000, 100_000, 1_000_000)
 STRATEGIES = ("baseline", "c")
 MOVES = ((0, 1), (1, 0), (0, -1), (-1, 0))

@@ -11,7 +11,7 @@ every batch (28% of the relabelled transitions, 20 episodes) earns the flag's +1
 terminates from the first update on, against none of the original transitions: the critic's
 targets carry the flag's reward from the start.
 
-    python benchmarks/mcc_exploration.py [episodes]   (one JSON line; ~30 s for 1,000 on one core)
+    python experiments/mcc_exploration.py [episodes]   (one JSON line; ~30 s for 1,000 on one core)
 """
 
 import json

@@ -27,11 +27,11 @@ every action +1, derivative 0, the critic pointing back on 49%; its one flag tra
 one of three that learned (converged at 40k): `p` 0.157, 0.6% of actions saturated, derivative
 0.98, so the actor could still follow the critic (pointing back on 60%); `baseline` 1.24.
 The combinations' seed 0 (``10000 cp ch ph chp``, Intel Xeon; its line is
-`benchmarks/results/actor_saturation.jsonl`), each -99.9 at every eval of the study: pre-tanh
+`results/actor_saturation.jsonl`), each -99.9 at every eval of the study: pre-tanh
 13.9 (`cp`), 13.6 (`ch`), 10.4 (`ph`), 12.1 (`chp`), every action +1, tanh's derivative 0 on
 every state; the critic pointing back on 75%, 5%, 63% and 20% of them.
 
-    python benchmarks/actor_saturation.py [frames] [strategy ...] [--seed N]
+    python experiments/actor_saturation.py [frames] [strategy ...] [--seed N]
         (default 20000 baseline p h, seed 0: ~3 min a strategy on one core; one JSON line)
 """
 
@@ -51,7 +51,7 @@ from chapter_trl.loop import expected_updates, setup, train
 from chapter_trl.machine import cpu_info
 from chapter_trl.schema import saved_config
 
-STUDY_RUNS = Path("benchmarks/results/paper_continuous/runs")
+STUDY_RUNS = Path("results/paper_continuous/runs")
 CELL = "MountainCarContinuous-v0-goal"
 
 

@@ -6,9 +6,9 @@ comparable with the zoo's.
 Results append to a JSON-lines file and finished runs are skipped: the same command resumes or
 extends the sweep.
 
-    python benchmarks/continuous.py                                   # every task, 3 seeds
-    python benchmarks/continuous.py --tasks Pendulum-v1 --seeds 0 1 2
-    python benchmarks/continuous.py --tasks LunarLanderContinuous-v3 --seeds 0 --frames 50000
+    python experiments/continuous.py                                   # every task, 3 seeds
+    python experiments/continuous.py --tasks Pendulum-v1 --seeds 0 1 2
+    python experiments/continuous.py --tasks LunarLanderContinuous-v3 --seeds 0 --frames 50000
 
 The last line of output is one JSON object with the table's figures.
 """
@@ -22,11 +22,11 @@ import statistics
 from pathlib import Path
 
 import torch
-from results import RESUMABLE, Results, exit_if_stopped
 
 from chapter_trl.algos.ddpg import make_agent
 from chapter_trl.config import load_config
 from chapter_trl.loop import train
+from results import RESUMABLE, Results, exit_if_stopped
 
 # task -> (frame budget, peer figure at those steps: rl-baselines3-zoo DDPG mean return; for
 # FetchReach the success rate of SB3's TD3+HER in ../shared/reference/her_anchors.csv)
@@ -100,7 +100,7 @@ def main() -> None:
         "--frames", type=int, default=None, help="one budget for every task (default: each task's)"
     )
     parser.add_argument("--report", action="store_true", help="print the table; run nothing")
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/continuous.jsonl"))
+    parser.add_argument("--out", type=Path, default=Path("results/continuous.jsonl"))
     parser.add_argument("--runs", type=Path, default=Path("runs/continuous"))
     args = parser.parse_args()
     torch.set_num_threads(1)

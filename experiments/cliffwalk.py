@@ -24,17 +24,17 @@ Replay is through the samplers of ``make_replay_buffer``:
 - ``oracle``: the paper's hindsight oracle, which picks among the 2n distinct transitions the one
   whose update lowers the global loss most (cheap here: the task is deterministic).
 
-    python benchmarks/cliffwalk.py                       # n = 2..14, 10 seeds, all four
-    python benchmarks/cliffwalk.py --ns 16 --seeds 0 1   # more, appended
-    python benchmarks/cliffwalk.py --alpha 1 --methods uniform proportional rank  # greedier PER
+    python experiments/cliffwalk.py                       # n = 2..14, 10 seeds, all four
+    python experiments/cliffwalk.py --ns 16 --seeds 0 1   # more, appended
+    python experiments/cliffwalk.py --alpha 1 --methods uniform proportional rank  # greedier PER
 
 ``alpha`` is the prioritization exponent of both variants: by default the values the paper
 tuned on Atari (0.6 proportional, 0.7 rank); ``--alpha`` sets one for both (its own results
 file), to see how the prioritized cost depends on it.
 
-Rows append to ``benchmarks/results/cliffwalk.jsonl`` (a row per n, method, seed; rows already
+Rows append to ``results/cliffwalk.jsonl`` (a row per n, method, seed; rows already
 there are skipped, so the same command resumes); the figure, median updates against memory size
-on log-log axes with min/max bands, goes to ``benchmarks/results/cliffwalk.png``. The last line
+on log-log axes with min/max bands, goes to ``results/cliffwalk.png``. The last line
 of output is one JSON object with the medians and each method's ratio to uniform.
 """
 
@@ -48,13 +48,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from results import Results, save_figure, spread
 from tensordict import TensorDict
 
 from chapter_trl.plotting import pyplot
 from chapter_trl.replay import make_replay_buffer
+from results import Results, save_figure, spread
 
-RESULTS = Path(__file__).parent / "results"
+RESULTS = Path(__file__).parents[1] / "results"
 METHODS = ("uniform", "proportional", "rank", "rank_sort1000", "oracle")
 ALPHA = {"proportional": 0.6, "rank": 0.7}  # the paper's Atari values for each variant
 SORT_EVERY = {"rank": 10, "rank_sort1000": 1000}

@@ -1,7 +1,7 @@
-"""The benchmarks' own logic: the PER and CER papers' small experiments (benchmarks/cliffwalk.py,
-benchmarks/cer_gridworld.py; their tasks and learners are what the papers describe, checked on
-small sizes), throughput.py's resume keys, env_step.py's variants and actor_saturation.py's
-cut and probe."""
+"""The experiments' and benchmarks' own logic: the PER and CER papers' small experiments
+(experiments/cliffwalk.py, experiments/cer_gridworld.py; their tasks and learners are what the
+papers describe, checked on small sizes), throughput.py's resume keys, env_step.py's variants and
+actor_saturation.py's cut and probe."""
 
 import sys
 from pathlib import Path
@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "experiments"), str(ROOT / "benchmarks")]
 
 import cer_gridworld  # noqa: E402
 import cliffwalk  # noqa: E402
@@ -121,7 +122,7 @@ def test_avx2_hold_reaches_torch_and_numpys_openblas():
 
 
 def test_actor_saturation_cuts_a_study_run_and_reads_a_saturated_actor_and_pers_mass(tmp_path):
-    """benchmarks/actor_saturation.py: the cut config keeps the full run's beta schedule, and
+    """experiments/actor_saturation.py: the cut config keeps the full run's beta schedule, and
     the probe reads an actor pushed past tanh's range (every action at -1, derivative 0) and the
     flags' share of PER's sampling mass, (p + eps)^alpha summed, from the restored run."""
     import actor_saturation as sat

@@ -5,14 +5,14 @@ with n: ``--frames-per-bit`` x n up to n = 40, and beyond that x ``--growth`` fo
 (the frames HER needs grow about 3x per 10 bits here: ~23k at n = 30, ~70k at 40, 170-230k at
 50), so n = 50 gets 375k and n = 64 2.2M (at x2, 250k left one n = 50 seed of two at 0.55 and
 rising). A run stops early once success >= 0.9 is confirmed over 100 episodes. ``--report``
-also draws the figure (success rate against n, per seed) to ``benchmarks/results/bitflip.png``;
+also draws the figure (success rate against n, per seed) to ``results/bitflip.png``;
 ``python -m chapter_trl.report <study> --bitflip <jsonl>`` puts it in a study's report.
 Results append to a JSON-lines file, one line per run, and runs already there are skipped, so
 the same command resumes an interrupted sweep or extends it with more n or seeds.
 
-    python benchmarks/bitflip.py                                # n = 10..50 and 64, 3 seeds
-    python benchmarks/bitflip.py --ns 10 20 --seeds 0 1 2       # a part of it
-    python benchmarks/bitflip.py --ns 40 50 --methods DQN+HER   # HER first: plain DQN is slow
+    python experiments/bitflip.py                                # n = 10..50 and 64, 3 seeds
+    python experiments/bitflip.py --ns 10 20 --seeds 0 1 2       # a part of it
+    python experiments/bitflip.py --ns 40 50 --methods DQN+HER   # HER first: plain DQN is slow
 
 The last line of output is one JSON object with the table's figures.
 """
@@ -25,13 +25,13 @@ import statistics
 from pathlib import Path
 
 import torch
-from results import RESUMABLE, Results, exit_if_stopped
 
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.config import load_config
 from chapter_trl.loop import train
 from chapter_trl.plotting import bitflip_figure
 from chapter_trl.runlog import atomic_write_text
+from results import RESUMABLE, Results, exit_if_stopped
 
 # Figure 1's design (the defaults): written beside the results (``bitflip.design.json``) so the
 # report can say what of it has not run. The budget grows with n: frames_per_bit x n up to
@@ -60,7 +60,7 @@ def write_design(out: Path, ns, seeds, frames_per_bit: int, growth: float) -> Pa
     adds to it), each n's budget under this command's budget rule."""
     budgets = design_budgets(ns, frames_per_bit, growth)
     design = {
-        "command": "python benchmarks/bitflip.py",
+        "command": "python experiments/bitflip.py",
         "ns": list(budgets),
         "seeds": sorted({*BITFLIP_SEEDS, *seeds}),
         "methods": STRATEGIES,
@@ -125,7 +125,7 @@ def main() -> None:
         "--growth", type=float, default=BITFLIP_GROWTH, help="budget x this per 10 bits past 40"
     )
     parser.add_argument("--report", action="store_true", help="print the table; run nothing")
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/bitflip.jsonl"))
+    parser.add_argument("--out", type=Path, default=Path("results/bitflip.jsonl"))
     parser.add_argument("--runs", type=Path, default=Path("runs/bitflip"))
     args = parser.parse_args()
     torch.set_num_threads(1)
