@@ -11,6 +11,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -25,6 +27,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -39,6 +43,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -53,6 +59,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -67,6 +75,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -78,6 +88,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -92,6 +104,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -106,6 +120,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -120,6 +136,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
@@ -134,6 +152,8 @@ cells:
     seeds: 5
     overrides:
     - total_frames=1000000
+    - loss.lean=false
+    - optim.compile=false
     - logger.progress=false
     - checkpoint.every_frames=50000
     - checkpoint.keep_final=false
