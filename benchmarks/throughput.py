@@ -365,6 +365,10 @@ def worker(spec: dict) -> None:
     else:
         out = measure_peer(lib, name, run, spec["frames"], spec["n_envs"])
     row = {**spec, **out, "fps": out["frames"] / out["seconds"], "cpu": cpu_info()}
+    if lib == "ours":  # the kernels numpy's OpenBLAS runs (CPUID's pick, or OPENBLAS_CORETYPE's)
+        from chapter_trl.algos import openblas
+
+        row["openblas_core"] = openblas.core_name()
     row["core"] = sorted(os.sched_getaffinity(0))
     print(json.dumps(row | {"planned_frames": spec["frames"]}))
 
