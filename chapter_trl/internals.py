@@ -34,6 +34,24 @@ HOOKS = (
     ("Sampler", "_rng"),
 )
 
+# TorchRL methods wrapped in ``torch.compiler.disable`` (a graph break under dynamo) that a replay
+# step calls several times outside any compiled region; our subclasses take the function inside
+# (``dynamo_unwrapped``)
+COMPILE_DISABLED = (
+    ("TensorStorage", "__len__"),
+    ("ReplayBuffer", "_increment_counter"),
+    ("ReplayBuffer", "_notify_replay_state_change"),
+)
+
+
+def dynamo_unwrapped(fn):
+    """TorchRL's own function inside its ``torch.compiler.disable`` wrapper (``__wrapped__``), or
+    ``fn`` where there is none. Why: the wrapper costs ~1.5 us a call (dynamo's stance and
+    export checks), and a PER step on a 1e4 buffer calls these 8 times, ~4% of the step; the
+    buffer is never traced (the compiled update takes tensors), so the graph break it guards
+    against does not arise."""
+    return getattr(fn, "__wrapped__", fn)
+
 
 def priority_weight(loss, td: TensorDictBase) -> torch.Tensor | None:
     """The importance weight a TorchRL loss multiplies into its per-sample loss (None when the

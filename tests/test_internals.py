@@ -295,3 +295,27 @@ def test_the_hooks_our_subclasses_override_are_torchrls(owner, name):
         f"TorchRL's {owner} has no {name} any more: chapter_trl's subclasses override it "
         "(chapter_trl.internals.HOOKS)"
     )
+
+
+@pytest.mark.parametrize("owner,name", internals.COMPILE_DISABLED)
+def test_the_compile_disabled_methods_we_unwrap_are_torchrls_and_behave_the_same(owner, name):
+    """Our storages and buffers take these TorchRL methods from inside their dynamo wrapper:
+    still TorchRL's own function, and a buffer of ours counts and measures as TorchRL's does."""
+    from torchrl.data import TensorDictReplayBuffer
+    from torchrl.data.replay_buffers.storages import TensorStorage
+
+    from chapter_trl.replay import make_replay_buffer
+
+    cls = {"TensorStorage": TensorStorage, "ReplayBuffer": TensorDictReplayBuffer}[owner]
+    wrapped = getattr(cls, name)
+    assert internals.dynamo_unwrapped(wrapped) is getattr(wrapped, "__wrapped__", wrapped)
+    ours = make_replay_buffer("baseline", capacity=8, batch_size=4)
+    theirs = TensorDictReplayBuffer(storage=LazyTensorStorage(8), batch_size=4)
+    data = TensorDict({"x": torch.arange(6.0)}, [6])
+    for rb in (ours, theirs):
+        rb.extend(data)
+        rb.sample()
+    assert len(ours) == len(theirs) == 6
+    assert len(internals.buffer_storage(ours)) == len(internals.buffer_storage(theirs)) == 6
+    assert ours.stats() == theirs.stats()  # the counters _increment_counter keeps
+    assert ours.stats()["sample_calls"] == 1 and ours.stats()["write_count"] == 6

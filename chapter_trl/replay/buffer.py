@@ -11,6 +11,7 @@ from torchrl.data import TensorDictReplayBuffer
 
 from chapter_trl.internals import (
     buffer_storage,
+    dynamo_unwrapped,
     plain_sample,
     plain_sampling,
 )
@@ -34,6 +35,11 @@ class ReplayBuffer(TensorDictReplayBuffer):
     call in ``stats()`` (``chapter_trl.internals.plain_sample``), so the batch and every RNG draw
     are TorchRL's; any other call or buffer goes to TorchRL's.
     """
+
+    _increment_counter = dynamo_unwrapped(TensorDictReplayBuffer._increment_counter)
+    _notify_replay_state_change = dynamo_unwrapped(
+        TensorDictReplayBuffer._notify_replay_state_change
+    )
 
     def sample(self, batch_size=None, return_info=False, include_info=None, **kwargs):
         plain_call = batch_size is None and not return_info and include_info is None

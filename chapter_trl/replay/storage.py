@@ -21,8 +21,10 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage
+from torchrl.data.replay_buffers.storages import TensorStorage
 
 from chapter_trl.internals import (
+    dynamo_unwrapped,
     storage_length,
     storage_tensordict,
     tensordict_leaves,
@@ -74,6 +76,8 @@ def _pairs(storage: TensorDictBase, data: TensorDictBase, rows: int, out: list) 
 class FastGet:
     """The gather of sampled indices and the write of a batch (a mixin ahead of a TorchRL tensor
     storage)."""
+
+    __len__ = dynamo_unwrapped(TensorStorage.__len__)
 
     def set(self, cursor, data, *, set_cursor: bool = True):
         if (
