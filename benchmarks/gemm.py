@@ -1,8 +1,9 @@
-"""The matmuls of a DDPG update on one thread: torch against numpy (OpenBLAS) and JAX (XLA).
+"""The matmuls of a DDPG or DQN update on one thread: torch against numpy (OpenBLAS) and JAX (XLA).
 
     python benchmarks/gemm.py                 # 3 rounds, every library
     python benchmarks/gemm.py --rounds 1 --libs torch numpy
     python benchmarks/gemm.py --narrow        # DDPG's first layer (3 inputs) instead
+    python benchmarks/gemm.py --shapes dqn    # DQN CartPole's 256x256 layer at batch 64 instead
 
 DDPG Pendulum's [400, 300] networks at batch 256 spend their update in three shapes of the
 400x300 layer: the forward ``x @ W.T`` (256x400 @ 400x300), the weight gradient ``g.T @ x``
@@ -18,7 +19,9 @@ every library to AVX2 (torch: ``ATEN_CPU_CAPABILITY``, oneDNN's and MKL's ISA ca
 ``--narrow`` times the first layer's gradients instead (3 inputs into 400 units, batch 256): the
 weight gradient in autograd's layout ``g.T @ x`` (400x256 @ 256x3, ``g.T`` a transposed view) and
 transposed ``(x.T @ g).T`` (3x256 @ 256x400), the input gradient ``g @ W`` (256x400 @ 400x3):
-what ``chapter_trl/algos/openblas.narrow_linear`` chooses between.
+what ``chapter_trl/algos/openblas.narrow_linear`` chooses between. ``--shapes dqn`` times DQN
+CartPole's hidden 256x256 layer at batch 64 (rl-baselines3-zoo's settings): the forward (64x256
+@ 256x256), the weight gradient (256x64 @ 64x256) and the input gradient (64x256 @ 256x256).
 
 The last line is one JSON object: per library and shape, us per call, GFLOP/s and cpu/wall; and
 the CPU it ran on.
@@ -46,10 +49,17 @@ NARROW_SHAPES = (
     ("weight_grad_transposed", 3, 256, 400, True),
     ("input_grad", 256, 400, 3, False),
 )
+# DQN CartPole's hidden layer (256x256) at batch 64 (--shapes dqn)
+DQN_SHAPES = (
+    ("forward", 64, 256, 256),
+    ("weight_grad", 256, 64, 256),
+    ("input_grad", 64, 256, 256),
+)
+SHAPE_SETS = {"ddpg": SHAPES, "narrow": NARROW_SHAPES, "dqn": DQN_SHAPES}
 LIBS = ("torch", "numpy", "jax")
 
 
-def worker(lib: str, seconds: float, core: int | None = None, narrow: bool = False) -> dict:
+def worker(lib: str, seconds: float, core: int | None = None, shapes: str = "ddpg") -> dict:
     """Time each shape for about ``seconds``; {shape: {"us", "gflops", "cpu_per_wall"}}. With
     ``core``, pinned to that core first (as benchmarks/throughput.py's workers)."""
     if core is not None:
@@ -57,7 +67,7 @@ def worker(lib: str, seconds: float, core: int | None = None, narrow: bool = Fal
     import numpy as np
 
     out = {}
-    for name, m, k, n, *view in NARROW_SHAPES if narrow else SHAPES:
+    for name, m, k, n, *view in SHAPE_SETS[shapes]:
         a = np.random.default_rng(0).standard_normal((m, k), dtype=np.float32)
         if view and view[0]:  # stored [k, m], used transposed (as autograd's grad.t())
             a = np.ascontiguousarray(a.T).T
@@ -121,15 +131,18 @@ def main() -> None:
     ap.add_argument("--isa", choices=["avx2"], help="hold every library to this ISA")
     ap.add_argument("--core", type=int, help="pin every library to this core (default: unpinned)")
     ap.add_argument("--narrow", action="store_true", help="DDPG's first layer's gradients")
+    ap.add_argument("--shapes", choices=sorted(SHAPE_SETS), default="ddpg", help="which layer")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.narrow:
+        args.shapes = "narrow"
     if args.worker:
-        print(json.dumps(worker(args.worker, args.seconds, args.core, args.narrow)))
+        print(json.dumps(worker(args.worker, args.seconds, args.core, args.shapes)))
         return
     sys.path.insert(0, str(ROOT))
     from chapter_trl.machine import cpu_info
 
-    shapes = NARROW_SHAPES if args.narrow else SHAPES
+    shapes = SHAPE_SETS[args.shapes]
     rounds: dict[str, list[dict]] = {lib: [] for lib in args.libs}
     openblas_core = None  # numpy's OpenBLAS kernels, as its worker found them
     for rnd in range(args.rounds):
@@ -137,7 +150,7 @@ def main() -> None:
             proc = subprocess.run(
                 [sys.executable, __file__, "--worker", lib, "--seconds", str(args.seconds)]
                 + ([] if args.core is None else ["--core", str(args.core)])
-                + (["--narrow"] if args.narrow else []),
+                + ["--shapes", args.shapes],
                 capture_output=True,
                 text=True,
                 env=worker_env(lib, args.isa),
@@ -172,7 +185,8 @@ def main() -> None:
         print(f"| {name} | " + " | ".join(cells) + " |")
     if openblas_core:
         print(f"numpy's OpenBLAS ran its {openblas_core} kernels")
-    row = {"gemm": figures, "narrow": args.narrow, "isa": args.isa, "core": args.core}
+    row = {"gemm": figures, "shapes": args.shapes, "narrow": args.shapes == "narrow"}
+    row |= {"isa": args.isa, "core": args.core}
     row["openblas_core"] = openblas_core
     print(json.dumps(row | {"cpu": cpu_info()}))
 
