@@ -113,12 +113,14 @@ def read_in_browser(site: Path, chromium: str) -> list[dict]:
     that one page's timers and workers never hold up the next."""
     server = serve(site)
     try:
-        return [_read_page(site, chromium, server.server_address[1], page) for page in pages(site)]
+        return [read_page(site, chromium, server.server_address[1], page) for page in pages(site)]
     finally:
         server.shutdown()
 
 
-def _read_page(site: Path, chromium: str, port: int, page: str) -> dict:
+def read_page(site: Path, chromium: str, port: int, page: str) -> dict:
+    """One page's report ({page, title, chars, is404, images, links}) from a browser of its own,
+    the site served on ``port``."""
     checker = site / f"__check__{abs(hash(page))}.html"
     checker.write_text(CHECKER % {"pages": json.dumps([page])})
     with tempfile.TemporaryDirectory() as profile:

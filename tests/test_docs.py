@@ -100,16 +100,16 @@ def test_the_browser_check_names_a_broken_image_a_broken_link_and_a_missing_anch
         '<a href="recipes.html#no-such-anchor">y</a>'
     )
     page.write_text(page.read_text().replace("</article>", broken + "</article>", 1))
-    found = check_site.failures(
-        [check_site._read_page(copy, check_site.browser(), _port(copy), "/tasks.html")]
-    )
+    server = check_site.serve(copy)
+    try:
+        port = server.server_address[1]
+        found = check_site.failures(
+            [check_site.read_page(copy, check_site.browser(), port, "/tasks.html")]
+        )
+    finally:
+        server.shutdown()
     assert found == [
         "/tasks.html: image no-such.png did not load",
         "/tasks.html: link no-such-page.html does not resolve",
         "/tasks.html: link recipes.html#no-such-anchor does not resolve",
     ]
-
-
-def _port(site: Path) -> int:
-    server = check_site.serve(site)  # a daemon thread: it ends with the test process
-    return server.server_address[1]
