@@ -1,17 +1,21 @@
 """Atari through ALE (the atari extra): DQN's preprocessing on gymnasium's v5 envs, the zoo's
 settings as a tuned file, rewards clipped for the loss only."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
 
 from chapter_trl.algos import ALGORITHMS
+from chapter_trl.checkpoint import read_checkpoint
 from chapter_trl.config import ConfigError, load_config, validate
 from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.envs.tasks import get_task
-from chapter_trl.loop import build_replay_buffer
-from chapter_trl.replay import make_replay_buffer
+from chapter_trl.loop import build_replay_buffer, train
+from chapter_trl.replay import load_buffer_state_dict, make_replay_buffer
+from tests.helpers.runs import stop_after
 
 pytest.importorskip("ale_py", reason="the atari extra")
 pytest.importorskip("cv2", reason="the atari extra (opencv, for gymnasium's preprocessing)")
@@ -132,3 +136,44 @@ def test_the_compiled_update_compiles_once_on_frame_stacks(dqn_cfg):
         for b in batches[1:]:
             loss, td_abs = agent.update(b)
     assert torch.isfinite(loss) and td_abs.shape == (32,)
+
+
+_StopAfter32Batches = stop_after(32)
+
+
+def test_a_stopped_and_resumed_atari_run_keeps_its_frame_stacks_whole(dqn_cfg, monkeypatch):
+    """The frames storage through a run stopped at a checkpoint and resumed: ALE's envs come back
+    as fresh envs (their state is not plain data), so the resumed run restarts its episode, and
+    the storage must start the new stacks from their own frames. Read back from the last
+    checkpoint, every transition's stacks are frame stacks (the next observation is the
+    observation shifted by one frame), each transition continues the one before it within an
+    episode, and the one after the cut starts afresh."""
+    cfg = dqn_cfg(
+        "task=ALE/Breakout-v5",
+        "collector.frames_per_batch=4",
+        "collector.init_random_frames=64",
+        "total_frames=256",
+        "replay.capacity=1000",
+        "optim.compile=false",
+        "stop_on_convergence=false",
+        "eval.every_frames=100000",
+        "resume=auto",
+    )
+    make_agent = ALGORITHMS["dqn"].make_agent
+    with monkeypatch.context() as m:
+        m.setattr("chapter_trl.loop.StopRequest", _StopAfter32Batches)
+        stopped = train(cfg, make_agent)
+    assert stopped["stopped_early"] and stopped["frames"] == 128
+    resumed = train(cfg, make_agent)
+    assert resumed["frames"] == 256 and not resumed["stopped_early"]
+    state, _ = read_checkpoint(Path(cfg.run_dir))
+    rb = build_replay_buffer(cfg, get_task("ALE/Breakout-v5"))
+    load_buffer_state_dict(rb, state["buffer"])
+    assert type(rb.storage).__name__ == "FrameStackStorage" and len(rb) == 256
+    data = rb.storage.get(torch.arange(256))
+    obs, nxt, done = data["observation"], data["next", "observation"], data["next", "done"]
+    stack_dim = 1 + list(obs.shape[1:]).index(4)  # the 4 stacked frames' dimension
+    assert torch.equal(nxt.narrow(stack_dim, 0, 3), obs.narrow(stack_dim, 1, 3))
+    follows = [i for i in range(255) if not done[i].any() and i != 127]
+    assert all(torch.equal(obs[i + 1], nxt[i]) for i in follows)
+    assert not torch.equal(obs[128], nxt[127])  # the resumed run's fresh episode
