@@ -122,6 +122,32 @@ def min_tree(sampler):
     return sampler._min_tree
 
 
+def write_running_max_priority(sampler, index, storage) -> bool:
+    """``PrioritizedSampler.mark_update(index)``, that is ``update_priority(index,
+    default_priority)``, where it reduces to its two tree writes, made as it makes them: a CPU
+    tree, a flat int64 index of slots, and a running maximum already set (``_max_priority``) and
+    not recomputed from the buffer (``_max_priority_within_buffer`` off). The default priority
+    is that maximum, which leaves it as it is. False, having written nothing, where the case does
+    not hold (the caller runs TorchRL's)."""
+    sampler._maybe_init_from_storage(storage)  # update_priority's first step
+    max_priority = sampler._max_priority[0]
+    if (
+        max_priority is None
+        or sampler._max_priority_within_buffer
+        or sampler.device.type != "cpu"
+        or type(index) is not torch.Tensor
+        or index.dtype is not torch.int64
+        or index.ndim != 1
+        or not bool((index >= 0).all())
+    ):
+        return False
+    priority = torch.as_tensor(max_priority, device=sampler.device).detach().squeeze()
+    priority = torch.pow(priority + sampler._eps, sampler._alpha)
+    sampler._sum_tree[index] = priority
+    sampler._min_tree[index] = priority
+    return True
+
+
 def segment_tree_classes() -> dict[str, type]:
     """TorchRL's C++ segment trees by name (``torchrl._torchrl``), those this build has: the
     types a ``PrioritizedSampler.state_dict()`` holds its priorities in."""

@@ -319,3 +319,18 @@ def test_the_compile_disabled_methods_we_unwrap_are_torchrls_and_behave_the_same
     assert len(internals.buffer_storage(ours)) == len(internals.buffer_storage(theirs)) == 6
     assert ours.stats() == theirs.stats()  # the counters _increment_counter keeps
     assert ours.stats()["sample_calls"] == 1 and ours.stats()["write_count"] == 6
+
+
+def test_the_prioritized_samplers_names_the_short_mark_reads_are_torchrls():
+    """``write_running_max_priority`` reads a ``PrioritizedSampler``'s running maximum, its
+    recompute switch, eps, alpha and both trees, and calls its lazy tree set-up."""
+    from torchrl.data import PrioritizedSampler
+
+    sampler = PrioritizedSampler(8, alpha=0.6, beta=0.4)
+    for name in ("_max_priority", "_max_priority_within_buffer", "_eps", "_alpha"):
+        assert hasattr(sampler, name), f"TorchRL's PrioritizedSampler has no {name} any more"
+    assert callable(sampler._maybe_init_from_storage)
+    assert not internals.write_running_max_priority(sampler, torch.tensor([0]), None)  # no max yet
+    sampler.update_priority(torch.tensor([1]), torch.tensor([2.0]))
+    assert internals.write_running_max_priority(sampler, torch.tensor([3]), None)
+    assert internals.sum_tree(sampler)[3] == pytest.approx((2.0 + 1e-8) ** 0.6, rel=1e-6)

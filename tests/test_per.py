@@ -323,3 +323,51 @@ def test_p_runs_log_their_importance_weights(dqn_cfg, tmp_path):
     assert len(rows) == len(means) == (1200 - 400) // 2 // 50
     assert all(0 < float(m) <= float(a) <= 1 for (_, m), (_, a) in zip(rows, means))
     assert any(float(m) < 1 for _, m in rows)  # batch norm: the batch's max is 1, not every one
+
+
+@pytest.mark.parametrize("strategy", ["p", "cp"])
+def test_marking_new_slots_writes_the_trees_as_torchrls_update_priority_does(strategy, monkeypatch):
+    """Our prioritized sampler marks the slots a write fills by the two tree writes
+    ``update_priority(index, default_priority)`` comes to (``mark_update``): the same sum tree,
+    min tree and running maximum as TorchRL's general path, step by step, over writes of one
+    and of several transitions, across the buffer's wrap-around and after larger priorities."""
+    from torchrl.data import PrioritizedSampler
+
+    from chapter_trl import internals
+    from chapter_trl.internals import min_tree, sum_tree
+
+    short = []  # whether each of our marks took the two-write path
+    write = internals.write_running_max_priority
+    monkeypatch.setattr(
+        "chapter_trl.replay.samplers.write_running_max_priority",
+        lambda *a: short.append(write(*a)) or short[-1],
+    )
+
+    def make():
+        return make_replay_buffer(strategy, capacity=40, batch_size=8, alpha=0.6, beta=0.4)
+
+    ours, theirs = make(), make()
+    base = theirs.sampler if strategy == "p" else theirs.sampler.base
+    base.mark_update = lambda index, *, storage=None: PrioritizedSampler.mark_update(
+        base, index, storage=storage
+    )
+    g = torch.Generator().manual_seed(3)
+    for step in range(60):
+        n = 1 if step % 3 else 5
+        data = TensorDict({"x": torch.randn(n, 2, generator=g)}, [n])
+        index = torch.randint(40, (6,), generator=g)
+        priority = torch.rand(6, generator=g) * (3.0 if step % 7 == 0 else 1.0)
+        for rb in (ours, theirs):
+            rb.extend(data)
+            rb.update_priority(index, priority)
+        a = ours.sampler if strategy == "p" else ours.sampler.base
+        assert torch.equal(
+            torch.as_tensor(sum_tree(a)[torch.arange(40)]),
+            torch.as_tensor(sum_tree(base)[torch.arange(40)]),
+        )
+        assert torch.equal(
+            torch.as_tensor(min_tree(a)[torch.arange(40)]),
+            torch.as_tensor(min_tree(base)[torch.arange(40)]),
+        )
+        assert torch.equal(a._max_priority[0], base._max_priority[0])
+    assert short[0] is False and all(short[1:]) and len(short) == 60  # the first: no max yet

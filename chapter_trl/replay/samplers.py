@@ -14,7 +14,14 @@ from torchrl.data import PrioritizedSampler, RandomSampler
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from chapter_trl.internals import empty_sampler, min_tree, sampler_rng, set_sampler_rng, sum_tree
+from chapter_trl.internals import (
+    empty_sampler,
+    min_tree,
+    sampler_rng,
+    set_sampler_rng,
+    sum_tree,
+    write_running_max_priority,
+)
 from chapter_trl.replay.config import WeightNorm
 
 
@@ -135,6 +142,15 @@ class AnnealedPrioritizedSampler(PrioritizedSampler):
         self._n_samples += 1
         self.beta = self.schedule.at(self._n_samples)
         return index, {"priority_weight": normalise_weights(weight, self.weight_norm)}
+
+    def mark_update(self, index, *, storage=None) -> None:
+        """TorchRL's (``update_priority(index, default_priority)``: the slots just written take
+        the largest priority so far), by its two tree writes alone where that is all it does
+        (``internals.write_running_max_priority``). Why: the general path costs ~30 us a write, a
+        tenth of a PER step on a 1e4 buffer, nearly all of it checks a write of new slots does
+        not need."""
+        if not write_running_max_priority(self, index, storage):
+            super().mark_update(index, storage=storage)
 
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "_n_samples": self._n_samples}
