@@ -41,6 +41,12 @@ def test_the_readme_is_short_and_names_no_date_or_commit():
     assert not hashes, f"commit-like words in the README: {hashes}"
 
 
+def test_the_readmes_links_point_at_files_of_the_repository():
+    text = (ROOT / "README.md").read_text()
+    links = [x for x in re.findall(r"\]\(([^)#]+)\)", text) if not x.startswith("http")]
+    assert links and [x for x in links if not (ROOT / x).exists()] == []
+
+
 def test_every_docs_page_is_in_the_site_navigation():
     nav = (ROOT / "mkdocs.yml").read_text()
     pages = sorted(p.name for p in (ROOT / "docs").glob("*.md"))
