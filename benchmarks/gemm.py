@@ -185,8 +185,7 @@ def main() -> None:
         print(f"| {name} | " + " | ".join(cells) + " |")
     if openblas_core:
         print(f"numpy's OpenBLAS ran its {openblas_core} kernels")
-    row = {"gemm": figures, "shapes": args.shapes, "narrow": args.shapes == "narrow"}
-    row |= {"isa": args.isa, "core": args.core}
+    row = {"gemm": figures, "shapes": args.shapes, "isa": args.isa, "core": args.core}
     row["openblas_core"] = openblas_core
     print(json.dumps(row | {"cpu": cpu_info()}))
 

@@ -15,7 +15,7 @@ from chapter_trl.envs import make_env, make_gym_env
 from chapter_trl.envs.tasks import get_task
 from chapter_trl.loop import build_replay_buffer, train
 from chapter_trl.replay import load_buffer_state_dict, make_replay_buffer
-from tests.helpers.runs import stop_after
+from tests.helpers.runs import train_stopped_after
 
 pytest.importorskip("ale_py", reason="the atari extra")
 pytest.importorskip("cv2", reason="the atari extra (opencv, for gymnasium's preprocessing)")
@@ -138,9 +138,6 @@ def test_the_compiled_update_compiles_once_on_frame_stacks(dqn_cfg):
     assert torch.isfinite(loss) and td_abs.shape == (32,)
 
 
-_StopAfter32Batches = stop_after(32)
-
-
 def test_a_stopped_and_resumed_atari_run_keeps_its_frame_stacks_whole(dqn_cfg, monkeypatch):
     """The frames storage through a run stopped at a checkpoint and resumed: ALE's envs come back
     as fresh envs (their state is not plain data), so the resumed run restarts its episode, and
@@ -160,9 +157,7 @@ def test_a_stopped_and_resumed_atari_run_keeps_its_frame_stacks_whole(dqn_cfg, m
         "resume=auto",
     )
     make_agent = ALGORITHMS["dqn"].make_agent
-    with monkeypatch.context() as m:
-        m.setattr("chapter_trl.loop.StopRequest", _StopAfter32Batches)
-        stopped = train(cfg, make_agent)
+    stopped = train_stopped_after(32, cfg, make_agent, monkeypatch)
     assert stopped["stopped_early"] and stopped["frames"] == 128
     resumed = train(cfg, make_agent)
     assert resumed["frames"] == 256 and not resumed["stopped_early"]

@@ -12,7 +12,7 @@ import torch
 from chapter_trl.algos.dqn import make_agent
 from chapter_trl.checkpoint import CheckpointError, read_checkpoint
 from chapter_trl.loop import train
-from tests.helpers.runs import csv_rows, stop_after
+from tests.helpers.runs import csv_rows, train_stopped_after
 
 REPO = Path(__file__).resolve().parents[1]
 RUN = [sys.executable, str(REPO / "tests" / "helpers" / "run_dqn.py")]
@@ -187,9 +187,6 @@ def test_same_seed_gives_identical_losses_and_returns(tmp_path, dqn_cfg):
     assert rows[0]["train/episode_return.csv"] == rows[1]["train/episode_return.csv"]
 
 
-_StopAfter32Batches = stop_after(32)
-
-
 def test_a_run_on_an_env_that_cannot_be_pickled_mid_episode_resumes(tmp_path, dqn_cfg, monkeypatch):
     # LunarLander (Box2D) comes back from a pickle as a new env that was never reset: the resumed
     # run restarts its episode, and HER ends the cut episode at the checkpoint (found by a study
@@ -204,9 +201,7 @@ def test_a_run_on_an_env_that_cannot_be_pickled_mid_episode_resumes(tmp_path, dq
         "eval.every_episodes=1000",
         "resume=auto",
     )
-    with monkeypatch.context() as m:
-        m.setattr("chapter_trl.loop.StopRequest", _StopAfter32Batches)
-        stopped = train(cfg, make_agent)
+    stopped = train_stopped_after(32, cfg, make_agent, monkeypatch)
     assert stopped["stopped_early"] and stopped["frames"] == 512
     resumed = train(cfg, make_agent)
     assert resumed["frames"] == 768 and not resumed["stopped_early"]

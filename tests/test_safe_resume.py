@@ -15,7 +15,7 @@ from chapter_trl.algos.dqn import make_agent
 from chapter_trl.checkpoint import MANIFEST, CheckpointError, read_checkpoint
 from chapter_trl.loop import train
 from tests.helpers.replay_data import assert_same_samples, build_buffer, fill_buffer, next_samples
-from tests.helpers.runs import CreatesAFile, csv_rows, stop_after
+from tests.helpers.runs import CreatesAFile, csv_rows, train_stopped_after
 
 SHORT = [
     "total_frames=768",
@@ -25,9 +25,6 @@ SHORT = [
     "eval.every_episodes=1000",
     "logger.every_updates=1",
 ]
-
-
-_StopAfter = stop_after(40)
 
 
 def _sha256(path: Path) -> str:
@@ -68,9 +65,7 @@ def stopped(tmp_path, dqn_cfg, monkeypatch):
 
     def run(*extra):
         cfg = dqn_cfg(*SHORT, "replay.strategy=cp", "replay.storage=memmap", *extra)
-        with monkeypatch.context() as m:
-            m.setattr("chapter_trl.loop.StopRequest", _StopAfter)
-            summary = train(cfg, make_agent)
+        summary = train_stopped_after(40, cfg, make_agent, monkeypatch)
         assert summary["stopped_early"]
         return dqn_cfg(*SHORT, "replay.strategy=cp", "replay.storage=memmap", "resume=auto", *extra)
 

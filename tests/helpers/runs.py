@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from chapter_trl.loop import StopRequest
+from chapter_trl.loop import StopRequest, train
 
 
 def csv_rows(run_dir: Path) -> dict[str, list[str]]:
@@ -41,3 +41,11 @@ def stop_after(batches: int) -> type[StopRequest]:
             self._reads = 0
 
     return StopAfter
+
+
+def train_stopped_after(batches: int, cfg, make_agent, monkeypatch) -> dict:
+    """A run of ``cfg`` stopped as if SIGTERM came during its ``batches``-th batch (it
+    checkpoints and returns its summary); train ``cfg`` again to resume it."""
+    with monkeypatch.context() as m:
+        m.setattr("chapter_trl.loop.StopRequest", stop_after(batches))
+        return train(cfg, make_agent)
