@@ -16,6 +16,18 @@ shipped: clone it and point ``--figure`` at it.
     python experiments/minatar_published.py --figure ../MinAtar/img/learning_curves.gif \\
         --ours results/minatar
 
+Which step size each curve is at: not examples/dqn.py's 2.5e-4 for every game. The paper swept
+the step size over powers of 2 and the repository's other figure, ``img/sensitivity_curves.gif``,
+plots each line's final return (last 100 episodes at 5M frames) against log2 of it. With
+``--sensitivity`` this reads the DQN line there at each power of 2, names each game's best, and
+prints where each learning curve ends beside it: a curve ends where its step size's sweep point
+is, and on Seaquest, Breakout and Asterix that is the sweep's best (2^-13, 2^-9, 2^-13), not
+2^-12 (2.5e-4 is 2^-11.97). With ``--stepsize`` (study=minatar_stepsize's folder) it adds our
+baseline runs at each game's best step size beside the published window mean.
+
+    python experiments/minatar_published.py --figure ../MinAtar/img/learning_curves.gif \\
+        --sensitivity ../MinAtar/img/sensitivity_curves.gif --stepsize results/minatar_stepsize
+
 What reading a figure gives: the published mean, to within about a line's width (the DQN lines
 are ~12 pixels thick, half a return unit on Breakout's axis, two on Space Invaders'). The figure
 shades a band around each mean that is narrower than the line for DQN, so it bounds the
@@ -47,6 +59,22 @@ Y_TICKS = {
     "SpaceInvaders": (0, 50, 100, 150, 200),
 }
 X_MAX = 5_000_000  # the x axis runs 0-5M frames, frame edge to frame edge
+# the sensitivity figure (img/sensitivity_curves.gif): final return against log2 of the step size,
+# the tick values each plot prints on each axis
+SENSITIVITY_Y_TICKS = {
+    "Seaquest": (0, 5, 10, 15, 20),
+    "Breakout": (5, 10, 15),
+    "Asterix": (0, 5, 10, 15, 20),
+    "Freeway": (0, 10, 20, 30, 40, 50),
+    "SpaceInvaders": (0, 50, 100, 150),
+}
+SENSITIVITY_X_TICKS = {
+    "Seaquest": (-13, -12, -11, -10, -9),
+    "Breakout": (-12, -10, -8),
+    "Asterix": (-13, -12, -11, -10, -9, -8),
+    "Freeway": (-12, -10, -8),
+    "SpaceInvaders": (-13, -12, -11, -10, -9),
+}
 # each line's colour (seaborn's colour-blind palette, as the figure draws them) and our cell
 LINES = {"DQN": ((1, 115, 178), ""), "DQN without replay": ((222, 143, 5), "-noreplay")}
 DARK = 200  # a pixel whose R + G + B is below this is part of a frame, a tick or text
@@ -62,6 +90,7 @@ class Plot:
     top: int
     bottom: int
     y_ticks: list[tuple[float, float]]
+    x_ticks: list[tuple[float, float]] | None = None  # (column, value), where the x axis is read
 
     @cached_property
     def _fit(self) -> tuple[float, float]:
@@ -77,6 +106,12 @@ class Plot:
     def column(self, frames: float) -> int:
         return int(round(self.left + (self.right - self.left) * frames / X_MAX))
 
+    def x_column(self, value: float) -> int:
+        """The column of x ``value`` (the x ticks' straight-line fit)."""
+        columns, values = np.array(self.x_ticks).T
+        slope, offset = np.polyfit(values, columns, 1)
+        return int(round(slope * value + offset))
+
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """Start and end (inclusive) of each run of True in a 1-D mask."""
@@ -84,16 +119,19 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
 
 
-def find_plots(rgb: np.ndarray, min_height: int = 200) -> list[Plot]:
+def find_plots(rgb: np.ndarray, y_ticks=Y_TICKS, x_ticks=None, min_height: int = 200) -> list[Plot]:
     """The plots' frames (pairs of long vertical dark lines, in reading order) and their y tick
-    marks (dark pixels just left of each frame), labelled in order with ``Y_TICKS``."""
+    marks (dark pixels just left of each frame), labelled in order with ``y_ticks[game]``; with
+    ``x_ticks``, the x tick marks too (dark pixels just below each frame)."""
     dark = rgb.sum(axis=2) < DARK
     lines = []  # (top, bottom, first column) of each vertical line, its columns grouped
     for x in range(dark.shape[1]):
         for top, bottom in _runs(dark[:, x]):
             if bottom - top >= min_height:
-                if lines and lines[-1][2] + lines[-1][3] == x and lines[-1][0] == top:
-                    lines[-1][3] += 1  # a thicker line: one more column of it
+                # one more column of the same line: adjacent, its ends within a pixel or two
+                # (anti-aliasing)
+                if lines and lines[-1][2] + lines[-1][3] == x and abs(lines[-1][0] - top) <= 2:
+                    lines[-1][3] += 1
                 else:
                     lines.append([top, bottom, x, 1])
     lines.sort(key=lambda line: (line[0] // 20, line[2]))  # by row of plots, then left to right
@@ -104,19 +142,33 @@ def find_plots(rgb: np.ndarray, min_height: int = 200) -> list[Plot]:
         top, bottom = left[0], left[1]
         tick_column = dark[top - 5 : bottom + 6, left[2] - 4]  # just outside the left spine
         rows = [top - 5 + (a + b) / 2 for a, b in _runs(tick_column)]
-        values = Y_TICKS[game]
+        values = y_ticks[game]
         if len(rows) != len(values):
             raise ValueError(f"{game}: {len(rows)} y tick marks, the figure labels {len(values)}")
         # rows grow downwards, values upwards
         ticks = list(zip(sorted(rows, reverse=True), values))
-        plots.append(Plot(left[2] + left[3] // 2, right[2] + right[3] // 2, top, bottom, ticks))
+        plot = Plot(left[2] + left[3] // 2, right[2] + right[3] // 2, top, bottom, ticks)
+        if x_ticks is not None:
+            tick_row = dark[bottom + 4, plot.left + 3 : plot.right - 2]  # just below the frame
+            columns = [plot.left + 3 + (a + b) / 2 for a, b in _runs(tick_row)]
+            if len(columns) != len(x_ticks[game]):
+                raise ValueError(
+                    f"{game}: {len(columns)} x tick marks, the figure labels {len(x_ticks[game])}"
+                )
+            plot.x_ticks = list(zip(columns, x_ticks[game]))
+        plots.append(plot)
     return plots
 
 
 def read_line(rgb: np.ndarray, plot: Plot, colour, frames: float) -> float:
     """The line's value at ``frames``: the middle row of its colour's pixels in that column
     (NaN where another line covers it there)."""
-    column = rgb[plot.top : plot.bottom + 1, plot.column(frames)]
+    return read_column(rgb, plot, colour, plot.column(frames))
+
+
+def read_column(rgb: np.ndarray, plot: Plot, colour, x: int) -> float:
+    """The line's value in pixel column ``x`` (NaN where it is absent or covered there)."""
+    column = rgb[plot.top : plot.bottom + 1, x]
     rows = np.flatnonzero(np.abs(column - np.array(colour)).sum(axis=1) < TOLERANCE)
     return plot.value(plot.top + float(np.median(rows))) if len(rows) else float("nan")
 
@@ -138,21 +190,61 @@ def published(figure: Path, lo: float, hi: float) -> dict[str, dict[str, float]]
     return out
 
 
-def ours(study_dir: Path, lo: float, hi: float) -> dict[str, dict[str, list[float]]]:
+def sensitivity(figure: Path) -> dict[str, dict[int, float]]:
+    """{game: {log2 step size: the DQN line's final return there}} for each power of 2 inside the
+    plot, read off the sensitivity figure (the sweep's points are its line's corners)."""
+    from PIL import Image
+
+    rgb = np.asarray(Image.open(figure).convert("RGB")).astype(int)
+    colour = LINES["DQN"][0]
+    out = {}
+    plots = find_plots(rgb, SENSITIVITY_Y_TICKS, SENSITIVITY_X_TICKS)
+    for game, plot in zip(GAMES, plots):
+        out[game] = {}
+        for k in range(-20, 0):
+            x = plot.x_column(k)
+            if plot.left + 3 <= x <= plot.right - 3:
+                value = read_column(rgb, plot, colour, x)
+                if not np.isnan(value):
+                    out[game][k] = value
+    return out
+
+
+def ours(study_dir: Path, lo: float, hi: float, suffix=None) -> dict[str, dict[str, list[float]]]:
     """{game: {line: our runs' training return over (lo, hi], by seed}}: `baseline` for DQN,
-    the game's ``-noreplay`` cell for DQN without replay."""
+    the game's ``-noreplay`` cell for DQN without replay. With ``suffix`` ({game: cell suffix}),
+    DQN only, from the cells ``<game><suffix>`` (a step size's cells in study=minatar_stepsize)."""
     from chapter_trl.report.io import load_design, load_runs
 
     runs, _ = load_runs(study_dir, load_design(study_dir))
-    out = {}
-    for game in GAMES:
-        out[game] = {}
-        for line, (_, suffix) in LINES.items():
-            chosen = sorted(
-                (k[2], r) for k, r in runs.items() if k[0] == game + suffix and k[1] == "baseline"
-            )
-            out[game][line] = [run.training_return(after=lo, until=hi) for _, run in chosen]
-    return out
+    cells = {
+        game: {line: game + end for line, (_, end) in LINES.items()}
+        if suffix is None
+        else {"DQN": game + suffix[game]}
+        for game in GAMES
+        if suffix is None or game in suffix
+    }
+    return {
+        game: {
+            line: [
+                run.training_return(after=lo, until=hi)
+                for _, run in sorted(
+                    (k[2], r) for k, r in runs.items() if k[:2] == (cell, "baseline")
+                )
+            ]
+            for line, cell in lines.items()
+        }
+        for game, lines in cells.items()
+    }
+
+
+def stepsize_suffix(k: int) -> str:
+    """The cell suffix study=minatar_stepsize gives a game's runs at step size 2^k."""
+    return f"-lr2pow{k}"
+
+
+def _by_seed(values) -> str:
+    return ", ".join(f"{v:.2f}" for v in values) or "-"
 
 
 def main() -> None:
@@ -163,19 +255,63 @@ def main() -> None:
     parser.add_argument(
         "--ours", type=Path, default=ROOT / "results" / "minatar", help="a study folder"
     )
+    parser.add_argument(
+        "--sensitivity",
+        type=Path,
+        help="MinAtar's img/sensitivity_curves.gif: each curve's step size",
+    )
+    parser.add_argument(
+        "--stepsize",
+        type=Path,
+        help="study=minatar_stepsize's folder: ours at the curves' step sizes",
+    )
     parser.add_argument("--window", type=float, nargs=2, default=(900_000, 1_000_000))
     args = parser.parse_args()
     lo, hi = args.window
     theirs = published(args.figure, lo, hi)
     mine = ours(args.ours, lo, hi)
+    out = {"window": [lo, hi], "published": theirs, "ours": mine}
+    at_best = {}
+    if args.sensitivity:
+        sweep = sensitivity(args.sensitivity)
+        final = published(args.figure, 4_900_000, 4_990_000)
+        best = {game: max(values, key=values.get) for game, values in sweep.items()}
+        print("DQN's final return (last 100 episodes at 5M frames) by step size 2^k, the sweep's")
+        print("best, and where the learning curve ends: the step size it was drawn at is the one")
+        print("whose sweep point is where it ends")
+        print("| game | sweep, 2^k: return | best | at 2^-12 (2.5e-4) | the curve's end |")
+        print("| --- | --- | ---: | ---: | ---: |")
+        for game, values in sweep.items():
+            points = ", ".join(f"{k}: {v:.1f}" for k, v in values.items())
+            k, at_12 = best[game], values.get(-12, float("nan"))
+            print(
+                f"| {game} | {points} | 2^{k}: {values[k]:.1f} | {at_12:.1f}"
+                f" | {final[game]['DQN']:.1f} |"
+            )
+        out.update(sweep={g: {str(k): v for k, v in vs.items()} for g, vs in sweep.items()})
+        out.update(best=best, curve_end={g: lines["DQN"] for g, lines in final.items()})
+        if args.stepsize:
+            at_best = ours(
+                args.stepsize, lo, hi, suffix={g: stepsize_suffix(k) for g, k in best.items()}
+            )
+            out.update(ours_at_best=at_best)
     print(f"training return, frames {lo:,.0f}-{hi:,.0f}: the figure's 30-run mean, ours by seed")
-    print("| game | line | published (read off the figure) | ours, by seed |")
-    print("| --- | --- | ---: | --- |")
+    header = "| game | line | published (read off the figure) | ours, by seed |"
+    rule = "| --- | --- | ---: | --- |"
+    if at_best:
+        header += " ours at the curve's step size, by seed |"
+        rule += " --- |"
+    print(header)
+    print(rule)
     for game, lines in theirs.items():
         for line, value in lines.items():
-            seeds = ", ".join(f"{v:.2f}" for v in mine.get(game, {}).get(line, [])) or "-"
-            print(f"| {game} | {line} | {value:.1f} | {seeds} |")
-    print(json.dumps({"window": [lo, hi], "published": theirs, "ours": mine}))
+            row = (
+                f"| {game} | {line} | {value:.1f} | {_by_seed(mine.get(game, {}).get(line, []))} |"
+            )
+            if at_best:
+                row += f" {_by_seed(at_best.get(game, {}).get(line, []))} |"
+            print(row)
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

@@ -215,10 +215,10 @@ def test_minatar_reference_runs_their_script_with_our_frames_and_without_replay(
         assert "| threads 1" in text
 
 
-def _published_figure(path, lines) -> None:
-    """A figure laid out as MinAtar's ``learning_curves.gif`` (two plots above, three below,
-    each with the figure's y ticks, frames 0-5M edge to edge), drawing ``lines[game][line]``:
-    a function of frames in millions."""
+def _figure_laid_out_as_theirs(path, draw, y_ticks, x_ticks=None) -> None:
+    """A figure laid out as MinAtar's (two plots above, three below, each with its y ticks):
+    ``draw[game][line]`` is a function of x drawn in the line's colour; the x axis is frames
+    0-5M (in millions) or, with ``x_ticks``, those ticks with a margin of one either side."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -227,19 +227,29 @@ def _published_figure(path, lines) -> None:
 
     fig = plt.figure(figsize=(15, 8), dpi=200)
     boxes = [(0.2, 0.6), (0.5, 0.6), (0.05, 0.1), (0.4, 0.1), (0.75, 0.1)]
-    x = np.linspace(0, 5, 2001)
     for game, (left, bottom) in zip(mp.GAMES, boxes):
         ax = fig.add_axes((left, bottom, 0.22, 0.28))
+        lo, hi, ticks = (
+            (0, 5, range(6))
+            if x_ticks is None
+            else (x_ticks[game][0] - 1, x_ticks[game][-1] + 1, x_ticks[game])
+        )
+        x = np.linspace(lo, hi, 2001)
         for line, (colour, _) in mp.LINES.items():
-            ax.plot(x, lines[game][line](x), color=np.array(colour) / 255, linewidth=3)
-        ticks = mp.Y_TICKS[game]
-        ax.set_xlim(0, 5)
-        ax.set_xticks(range(6))
-        ax.set_yticks(ticks)
-        ax.set_ylim(-0.05 * ticks[-1], 1.05 * ticks[-1])
+            ax.plot(x, draw[game][line](x), color=np.array(colour) / 255, linewidth=3)
+        ax.set_xlim(lo, hi)
+        ax.set_xticks(ticks)
+        ax.set_yticks(y_ticks[game])
+        ax.set_ylim(y_ticks[game][0] - 0.05 * y_ticks[game][-1], 1.05 * y_ticks[game][-1])
         ax.set_title(game)
     fig.savefig(path, dpi=200)
     plt.close(fig)
+
+
+def _published_figure(path, lines) -> None:
+    import minatar_published as mp
+
+    _figure_laid_out_as_theirs(path, lines, mp.Y_TICKS)
 
 
 def test_minatar_published_reads_the_lines_of_a_figure_laid_out_as_theirs(tmp_path):
@@ -276,3 +286,40 @@ def test_minatar_published_reads_the_lines_of_a_figure_laid_out_as_theirs(tmp_pa
     Image.new("RGB", (400, 300), "white").save(blank)
     with pytest.raises(ValueError, match="long vertical lines"):
         mp.published(blank, 900_000, 1_000_000)
+
+
+def test_minatar_published_reads_each_games_step_size_sweep_off_a_sensitivity_figure(tmp_path):
+    """The sensitivity figure's DQN line is read at each power of 2 inside its plot, within 1% of
+    the axis, by the x ticks found below each frame; the sweep's best is the peak drawn (a
+    different one per game); a plot whose x ticks are not the ones the figure labels is refused
+    by name."""
+    import minatar_published as mp
+
+    peak = {g: ticks[1] for g, ticks in mp.SENSITIVITY_X_TICKS.items()}
+    top = {g: t[-1] for g, t in mp.SENSITIVITY_Y_TICKS.items()}
+    lines = {
+        g: {
+            # a tent: 0.8 of the axis at the peak, down 0.1 of it per power of 2
+            "DQN": lambda k, p=peak[g], s=top[g]: s * (0.8 - 0.1 * np.abs(k - p)),
+            "DQN without replay": lambda k, s=top[g]: s * 0.1 + 0 * k,
+        }
+        for g in mp.GAMES
+    }
+    figure = tmp_path / "sensitivity.png"
+    _figure_laid_out_as_theirs(figure, lines, mp.SENSITIVITY_Y_TICKS, mp.SENSITIVITY_X_TICKS)
+    sweep = mp.sensitivity(figure)
+    assert list(sweep) == list(mp.GAMES)
+    for game in mp.GAMES:
+        ticks = mp.SENSITIVITY_X_TICKS[game]
+        # every power of 2 strictly inside the plot's x range (one past each end tick)
+        assert list(sweep[game]) == list(range(ticks[0], ticks[-1] + 1))
+        for k, value in sweep[game].items():
+            want = top[game] * (0.8 - 0.1 * abs(k - peak[game]))
+            assert value == pytest.approx(want, abs=0.01 * top[game]), (game, k)
+        assert max(sweep[game], key=sweep[game].get) == peak[game]
+    wrong = dict(mp.SENSITIVITY_X_TICKS, Breakout=(-12, -11, -10, -9, -8))
+    with pytest.raises(ValueError, match="Breakout: 3 x tick marks, the figure labels 5"):
+        from PIL import Image
+
+        rgb = np.asarray(Image.open(figure).convert("RGB")).astype(int)
+        mp.find_plots(rgb, mp.SENSITIVITY_Y_TICKS, wrong)
