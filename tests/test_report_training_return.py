@@ -91,10 +91,11 @@ def test_unsolved_cells_are_tested_on_the_last_stretch_of_training_return(
     assert row[6] == ("1.00" if verdict == "helps" else "0.00")
     # two testable comparisons, both at 2/70: Benjamini-Hochberg leaves each at 2/70
     assert row[7] == f"{2 / 70:.2g} ({2 / 70:.2g})" and row[9] == verdict
-    replay = _row(text, "| no replay | G |")
+    replay = _row(text, "| replay | G |")
     assert replay[2:6] == ["G-noreplay -> G (`baseline`)", "4", "2.5", "11.5"]
     assert replay[9] == "helps"
     assert f"Where it {verdict}: P on G" in text
+    assert "replay on G (G-noreplay -> G (`baseline`))" in text  # replay helps, not its absence
 
 
 def test_no_training_return_section_where_every_task_has_a_threshold(tmp_path):

@@ -31,7 +31,7 @@ from chapter_trl.report.significance import (
 )
 from chapter_trl.report.stats import common_seeds, matched_pairs, probability_of_improvement
 
-NO_REPLAY = "no replay"  # the comparison of a cell without replay against its task's cell
+REPLAY = "replay"  # the comparison of a cell with replay against its task's cell without
 
 
 def unsolved_cells(design: Design, runs) -> list[str]:
@@ -148,7 +148,7 @@ def tests(design: Design, runs, cells) -> list[dict]:
             )
     for bare, other, strategy, seeds in replay_pairs(design, runs, cells):
         name = f"{bare} -> {other} (`{strategy}`)"
-        found.append((NO_REPLAY, other, name, seeds, (other, strategy), (bare, strategy)))
+        found.append((REPLAY, other, name, seeds, (other, strategy), (bare, strategy)))
     out = []
     for what, cell, pair, seeds, w, wo in found:
         with_ = [values[(*w, k)] for k in seeds]
