@@ -44,6 +44,7 @@ nav:
       - study=buffer_size: results/buffer_size/report.md
       - study=weight_norm: results/weight_norm/report.md
       - study=minatar: results/minatar/report.md
+      - study=minatar_stepsize: results/minatar_stepsize/report.md
       - study=atari100k: results/atari100k/report.md
   - Python API: api.md
   - Contributing: contributing.md

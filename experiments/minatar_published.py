@@ -210,13 +210,23 @@ def sensitivity(figure: Path) -> dict[str, dict[int, float]]:
     return out
 
 
+def _baseline_runs(study_dir: Path) -> dict[str, list]:
+    """{cell: its finished `baseline` runs, by seed}."""
+    from chapter_trl.report.io import load_design, load_runs
+
+    runs, _ = load_runs(study_dir, load_design(study_dir))
+    out: dict[str, list] = {}
+    for (cell, strategy, _), run in sorted(runs.items()):
+        if strategy == "baseline":
+            out.setdefault(cell, []).append(run)
+    return out
+
+
 def ours(study_dir: Path, lo: float, hi: float, suffix=None) -> dict[str, dict[str, list[float]]]:
     """{game: {line: our runs' training return over (lo, hi], by seed}}: `baseline` for DQN,
     the game's ``-noreplay`` cell for DQN without replay. With ``suffix`` ({game: cell suffix}),
     DQN only, from the cells ``<game><suffix>`` (a step size's cells in study=minatar_stepsize)."""
-    from chapter_trl.report.io import load_design, load_runs
-
-    runs, _ = load_runs(study_dir, load_design(study_dir))
+    runs = _baseline_runs(study_dir)
     cells = {
         game: {line: game + end for line, (_, end) in LINES.items()}
         if suffix is None
@@ -226,16 +236,30 @@ def ours(study_dir: Path, lo: float, hi: float, suffix=None) -> dict[str, dict[s
     }
     return {
         game: {
-            line: [
-                run.training_return(after=lo, until=hi)
-                for _, run in sorted(
-                    (k[2], r) for k, r in runs.items() if k[:2] == (cell, "baseline")
-                )
-            ]
+            line: [run.training_return(after=lo, until=hi) for run in runs.get(cell, [])]
             for line, cell in lines.items()
         }
         for game, lines in cells.items()
     }
+
+
+def trajectory(
+    figure: Path, study_dir: Path, stepsize_dir: Path, best: dict[str, int], step=100_000
+):
+    """{game: [(window end, published, ours at 2.5e-4, ours at the curve's step size)]} by windows
+    of ``step`` frames to 1M, for the games with runs at their curve's step size (seed means)."""
+    at_default, at_best = _baseline_runs(study_dir), _baseline_runs(stepsize_dir)
+    games = [g for g in GAMES if at_best.get(g + stepsize_suffix(best[g]))]
+    out = {g: [] for g in games}
+    for lo in range(0, 1_000_000, step):
+        theirs = published(figure, lo + 1, lo + step)
+        for game in games:
+            mean = [
+                float(np.mean([r.training_return(after=lo, until=lo + step) for r in runs]))
+                for runs in (at_default.get(game, []), at_best[game + stepsize_suffix(best[game])])
+            ]
+            out[game].append((lo + step, theirs[game]["DQN"], *mean))
+    return out
 
 
 def stepsize_suffix(k: int) -> str:
@@ -295,6 +319,16 @@ def main() -> None:
                 args.stepsize, lo, hi, suffix={g: stepsize_suffix(k) for g, k in best.items()}
             )
             out.update(ours_at_best=at_best)
+            curves = trajectory(args.figure, args.ours, args.stepsize, best)
+            out.update(trajectory=curves)
+            for game, rows in curves.items():
+                k = best[game]
+                print(f"{game} over training, by 100k frames (seed means): the published curve,")
+                print(f"ours at 2.5e-4 and ours at its curve's step size 2^{k}")
+                print(f"| frames | published | ours at 2.5e-4 | ours at 2^{k} |")
+                print("| ---: | ---: | ---: | ---: |")
+                for end, theirs_, default, at_k in rows:
+                    print(f"| {end:,} | {theirs_:.2f} | {default:.2f} | {at_k:.2f} |")
     print(f"training return, frames {lo:,.0f}-{hi:,.0f}: the figure's 30-run mean, ours by seed")
     header = "| game | line | published (read off the figure) | ours, by seed |"
     rule = "| --- | --- | ---: | --- |"

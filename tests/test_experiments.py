@@ -323,3 +323,55 @@ def test_minatar_published_reads_each_games_step_size_sweep_off_a_sensitivity_fi
 
         rgb = np.asarray(Image.open(figure).convert("RGB")).astype(int)
         mp.find_plots(rgb, mp.SENSITIVITY_Y_TICKS, wrong)
+
+
+def test_minatar_published_sets_runs_at_a_curves_step_size_beside_it_window_by_window(tmp_path):
+    """``ours`` with a suffix reads a step-size study's `<game><suffix>` cells by seed, and
+    ``trajectory`` gives, per 100k frames, the published curve's window mean beside the seed
+    means of the default study's and the step-size study's runs, for the games the step-size
+    study has runs of (the others left out)."""
+    import minatar_published as mp
+    from omegaconf import OmegaConf
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from helpers.study_folders import write_run
+
+    def study(root, cell, returns_by_seed):
+        cells = {cell: {"recipe": "dqn", "task": "MinAtar/Breakout", "strategies": ["baseline"],
+                        "seeds": len(returns_by_seed), "overrides": []}}  # fmt: skip
+        root.mkdir()
+        OmegaConf.save(OmegaConf.create({"name": root.name, "cells": cells}), root / "study.yaml")
+        for seed, returns in enumerate(returns_by_seed):
+            folder = write_run(root, cell, "baseline", seed, converged_at=None,
+                               eval_curve=[(1_000_000, 1.0)], threshold=None)  # fmt: skip
+            train = folder / "logs" / "scalars" / "train"  # ten episodes of 100k frames
+            (train / "episode_length.csv").write_text("".join(f"{i},100000\n" for i in range(10)))
+            (train / "episode_return.csv").write_text(
+                "".join(f"{i},{r}\n" for i, r in enumerate(returns))
+            )
+
+    default, stepsize = tmp_path / "minatar", tmp_path / "minatar_stepsize"
+    study(default, "Breakout", [list(range(10)), [k + 2 for k in range(10)]])
+    study(stepsize, "Breakout-lr2pow-9", [[3 * k for k in range(10)]])
+    best = {"Seaquest": -13, "Breakout": -9, "Asterix": -13, "Freeway": -11, "SpaceInvaders": -12}
+    suffix = {g: mp.stepsize_suffix(k) for g, k in best.items()}
+    assert mp.ours(stepsize, 900_000, 1_000_000, suffix) == {
+        "Seaquest": {"DQN": []},
+        "Breakout": {"DQN": [27.0]},
+        "Asterix": {"DQN": []},
+        "Freeway": {"DQN": []},
+        "SpaceInvaders": {"DQN": []},
+    }
+    lines = {
+        g: {"DQN": lambda m: 2 + 2 * m, "DQN without replay": lambda m: 0 * m} for g in mp.GAMES
+    }
+    figure = tmp_path / "curves.png"
+    _published_figure(figure, lines)
+    curves = mp.trajectory(figure, default, stepsize, best)
+    assert list(curves) == ["Breakout"]
+    rows = curves["Breakout"]
+    assert [r[0] for r in rows] == [100_000 * (k + 1) for k in range(10)]
+    for k, (end, published, at_default, at_best) in enumerate(rows):
+        # the line's mean over the window: 2 + 2 * its middle frame, in millions
+        assert published == pytest.approx(2 + 2 * (end - 50_000) / 1e6, abs=0.15)
+        assert at_default == pytest.approx(k + 1) and at_best == pytest.approx(3 * k)
