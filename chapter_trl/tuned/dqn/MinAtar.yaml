@@ -7,6 +7,9 @@
 # products in numpy's OpenBLAS on AMD CPUs (loss.matmul_precision: auto). One difference from the
 # paper's examples/dqn.py: its epsilon anneals from the end of the 5,000 random frames, ours from
 # frame 0 (exploration.annealing_frames counts every frame), so ours reaches 0.1 5,000 frames sooner.
+# The repository's learning-curve figure is not at this lr for every game: each curve is at its
+# game's best step size in the paper's sweep (Breakout 2^-9, Asterix and Seaquest 2^-13;
+# study=minatar_stepsize runs the first two, docs/findings.md sets them beside the curves).
 total_frames: 5_000_000
 collector:
   frames_per_batch: 1
