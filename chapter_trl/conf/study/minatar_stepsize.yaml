@@ -1,14 +1,14 @@
 # @package _global_
 # The MinAtar paper's learning curves at the step sizes they were drawn at. Its repository's
-# learning-curve figure (img/learning_curves.gif) is not at examples/dqn.py's 2.5e-4 for every game:
-# each DQN curve ends (5M frames) where the sensitivity figure (img/sensitivity_curves.gif, final
-# 100 episodes against log2 of the step size, swept over powers of 2) peaks, so each game's curve is
-# its sweep's best step size. Breakout ends at ~10, the sweep's peak at 2^-9 (10.3; 2^-12 gives
-# 8.9); Asterix at ~17, the peak at 2^-13 (16.8; 2^-12 gives 11.9). This study runs
-# study=minatar's baseline at those two step sizes, the same 1M frames, so that the published
-# curve's frames 900k-1M can be set beside runs at its own settings
+# learning-curve figure (img/learning_curves.gif) is not at examples/dqn.py's 2.5e-4 for every
+# game: each DQN curve ends (5M frames) where the sensitivity figure (img/sensitivity_curves.gif,
+# final 100 episodes against log2 of the step size, swept over powers of 2) puts that game's best
+# step size (experiments/minatar_published.py --sensitivity reads it). Breakout's curve ends at
+# ~10, the sweep's peak at 2^-9 (10.3; 2^-12 gives 8.9); Asterix's at ~17, the peak at 2^-13
+# (16.7; 2^-12 gives 12.0). This study runs study=minatar's baseline at those two step sizes for
+# the same 1M frames, so that the published curves can be set beside runs at their own settings
 # (experiments/minatar_published.py --stepsize results/minatar_stepsize). SpaceInvaders' peak is
-# 2^-12 and Freeway's flat (2^-11: 49.8, 2^-12: 49.3), where study=minatar's runs already are.
+# 2^-12 and Freeway's flat (2^-11: 49.9, 2^-12: 49.3), where study=minatar's runs already are.
 #   python -m chapter_trl study study=minatar_stepsize start_before=<ISO time>
 study:
   name: minatar_stepsize
