@@ -43,7 +43,7 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 from pathlib import Path
 
 import numpy as np
@@ -173,11 +173,17 @@ def read_column(rgb: np.ndarray, plot: Plot, colour, x: int) -> float:
     return plot.value(plot.top + float(np.median(rows))) if len(rows) else float("nan")
 
 
-def published(figure: Path, lo: float, hi: float) -> dict[str, dict[str, float]]:
-    """{game: {line: its mean over the columns in [lo, hi] frames}}."""
+@cache
+def _rgb(figure: Path) -> np.ndarray:
+    """The figure's pixels, read once: ``trajectory`` reads one figure window by window."""
     from PIL import Image
 
-    rgb = np.asarray(Image.open(figure).convert("RGB")).astype(int)
+    return np.asarray(Image.open(figure).convert("RGB")).astype(int)
+
+
+def published(figure: Path, lo: float, hi: float) -> dict[str, dict[str, float]]:
+    """{game: {line: its mean over the columns in [lo, hi] frames}}."""
+    rgb = _rgb(figure)
     out = {}
     for game, plot in zip(GAMES, find_plots(rgb)):
         out[game] = {}
@@ -193,9 +199,7 @@ def published(figure: Path, lo: float, hi: float) -> dict[str, dict[str, float]]
 def sensitivity(figure: Path) -> dict[str, dict[int, float]]:
     """{game: {log2 step size: the DQN line's final return there}} for each power of 2 inside the
     plot, read off the sensitivity figure (the sweep's points are its line's corners)."""
-    from PIL import Image
-
-    rgb = np.asarray(Image.open(figure).convert("RGB")).astype(int)
+    rgb = _rgb(figure)
     colour = LINES["DQN"][0]
     out = {}
     plots = find_plots(rgb, SENSITIVITY_Y_TICKS, SENSITIVITY_X_TICKS)
