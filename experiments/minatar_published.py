@@ -181,11 +181,18 @@ def _rgb(figure: Path) -> np.ndarray:
     return np.asarray(Image.open(figure).convert("RGB")).astype(int)
 
 
+@cache
+def _learning_curve_plots(figure: Path) -> list[Plot]:
+    """The learning-curve figure's five plots, found once: ``trajectory`` reads it window by
+    window."""
+    return find_plots(_rgb(figure))
+
+
 def published(figure: Path, lo: float, hi: float) -> dict[str, dict[str, float]]:
     """{game: {line: its mean over the columns in [lo, hi] frames}}."""
     rgb = _rgb(figure)
     out = {}
-    for game, plot in zip(GAMES, find_plots(rgb)):
+    for game, plot in zip(GAMES, _learning_curve_plots(figure)):
         out[game] = {}
         columns = range(plot.column(lo), plot.column(hi) + 1)
         frames = [(c - plot.left) / (plot.right - plot.left) * X_MAX for c in columns]
@@ -214,8 +221,10 @@ def sensitivity(figure: Path) -> dict[str, dict[int, float]]:
     return out
 
 
+@cache
 def _baseline_runs(study_dir: Path) -> dict[str, list]:
-    """{cell: its finished `baseline` runs, by seed}."""
+    """{cell: its finished `baseline` runs, by seed}, loaded once: ``main`` asks ``ours`` and
+    ``trajectory`` for the same study's runs."""
     from chapter_trl.report.io import load_design, load_runs
 
     runs, _ = load_runs(study_dir, load_design(study_dir))
